@@ -1,0 +1,1 @@
+"""The project's CAN database, etwrv.dbc, shipped as package data (etwrv_can.dbc)."""

@@ -1,0 +1,5 @@
+import sys
+
+from etwrv.cli import main
+
+sys.exit(main())

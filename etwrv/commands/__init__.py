@@ -1,0 +1,1 @@
+"""One module per `etwrv` subcommand, each with `add_subparser(subparsers)` (cantools' pattern)."""

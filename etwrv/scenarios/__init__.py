@@ -1,0 +1,1 @@
+"""Shipped scenario files (*.toml), found through importlib.resources."""

@@ -1,0 +1,1 @@
+"""The controller, written like MCU firmware (see docs/conventions.md)."""

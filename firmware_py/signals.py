@@ -1,0 +1,93 @@
+"""Typed, preallocated slots between the bus adapter and the control step.
+
+Real-time safe: each object is created once at start-up and then filled in place. Conventions
+(axes, signs, units) are in docs/conventions.md. All wheel values here are already converted
+by the adapter: wheel relative to chassis, wheel-forward positive, SI units.
+"""
+
+from __future__ import annotations
+
+import math
+
+# Fault bits carried in the controller's status and returned by the control step.
+FAULT_NONE = 0
+FAULT_NONFINITE_INPUT = 1 << 0  # NaN/inf in a measurement or command
+FAULT_NONFINITE_OUTPUT = 1 << 1  # the law produced NaN/inf (torque forced to 0)
+FAULT_FALL = 1 << 2  # |pitch| beyond the fall limit
+FAULT_IMU_TIMEOUT = 1 << 3
+FAULT_IMU_ERRORS = 1 << 4  # counter/CRC/status errors beyond the budget
+FAULT_ENCODER_TIMEOUT = 1 << 5
+FAULT_DRIVE_ERROR = 1 << 6
+FAULT_HEARTBEAT_LOST = 1 << 7
+FAULT_RIDER_LOST = 1 << 8  # rider command lost/stale/corrupt: controlled stop, keep balancing
+FAULT_SATURATED = 1 << 9  # torque was clipped this cycle (informational)
+
+
+class Measurements:
+    """One sensor sample as the control step sees it."""
+
+    __slots__ = (
+        "accel_x_m_s2",
+        "accel_y_m_s2",
+        "accel_z_m_s2",
+        "gyro_x_rad_s",
+        "gyro_y_rad_s",
+        "gyro_z_rad_s",
+        "left_rel_angle_rad",
+        "left_rel_rate_rad_s",
+        "right_rel_angle_rad",
+        "right_rel_rate_rad_s",
+    )
+
+    def __init__(self) -> None:
+        # IMU, ISO 8855 sensor axes (x forward, y left, z up), specific force.
+        self.gyro_x_rad_s = 0.0
+        self.gyro_y_rad_s = 0.0
+        self.gyro_z_rad_s = 0.0
+        self.accel_x_m_s2 = 0.0
+        self.accel_y_m_s2 = 0.0
+        self.accel_z_m_s2 = 9.80665
+        # Encoders: wheel relative to chassis, wheel-forward positive.
+        self.left_rel_angle_rad = 0.0
+        self.right_rel_angle_rad = 0.0
+        self.left_rel_rate_rad_s = 0.0
+        self.right_rel_rate_rad_s = 0.0
+
+    def all_finite(self) -> bool:
+        """True when every slot is a finite number (real-time safe, no allocation)."""
+        f = math.isfinite
+        return (
+            f(self.gyro_x_rad_s)
+            and f(self.gyro_y_rad_s)
+            and f(self.gyro_z_rad_s)
+            and f(self.accel_x_m_s2)
+            and f(self.accel_y_m_s2)
+            and f(self.accel_z_m_s2)
+            and f(self.left_rel_angle_rad)
+            and f(self.right_rel_angle_rad)
+            and f(self.left_rel_rate_rad_s)
+            and f(self.right_rel_rate_rad_s)
+        )
+
+
+class Commands:
+    """The rider's commands."""
+
+    __slots__ = ("speed_cmd_m_s", "yaw_ref_rad")
+
+    def __init__(self) -> None:
+        self.speed_cmd_m_s = 0.0
+        # Yaw reference in the state convention (turning right positive), same origin as the
+        # estimator's integrated yaw (heading at release from the stand).
+        self.yaw_ref_rad = 0.0
+
+
+class TorqueOutput:
+    """What one control step produces: wheel torques (N·m, wheel-forward positive)."""
+
+    __slots__ = ("fault", "torque_left_nm", "torque_right_nm")
+
+    def __init__(self) -> None:
+        self.torque_left_nm = 0.0
+        self.torque_right_nm = 0.0
+        self.fault = FAULT_NONE
