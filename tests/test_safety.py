@@ -1,0 +1,236 @@
+"""The fault table of firmware_py.safety: every row, its reaction, and the final torque clamp."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from firmware_py.safety import LifeState, SafetyConfig, SafetyMonitor, saturate_torque_nm
+from firmware_py.signals import (
+    FAULT_DRIVE_ERROR,
+    FAULT_ENCODER_TIMEOUT,
+    FAULT_FALL,
+    FAULT_HEARTBEAT_LOST,
+    FAULT_IMU_ERRORS,
+    FAULT_IMU_TIMEOUT,
+    FAULT_NONE,
+    FAULT_NONFINITE_INPUT,
+    FAULT_NONFINITE_OUTPUT,
+    FAULT_RIDER_LOST,
+    Commands,
+    Measurements,
+)
+
+PERIOD_S = 0.002
+
+
+def running_monitor(config: SafetyConfig | None = None) -> SafetyMonitor:
+    mon = SafetyMonitor(config or SafetyConfig(), PERIOD_S)
+    mon.begin_arming(0.0, 0)
+    mon.armed(1)
+    assert mon.state == LifeState.RUNNING
+    return mon
+
+
+def healthy(mon: SafetyMonitor, cycle: int, **over: object) -> LifeState:
+    """One update with everything fine except what ``over`` changes."""
+    cmd = over.pop("cmd", None) or Commands()
+    args: dict[str, object] = {
+        "cycle": cycle,
+        "imu_age_cycles": 0,
+        "encoder_age_cycles": 0,
+        "imu_errors_total": 0,
+        "drive_faults": 0,
+        "meas": Measurements(),
+        "pitch_rad": 0.01,
+        "rider_ok": True,
+        "cmd": cmd,
+    }
+    args.update(over)
+    return mon.update(**args)  # type: ignore[arg-type]
+
+
+def test_life_cycle_init_arming_running() -> None:
+    mon = SafetyMonitor(SafetyConfig(), PERIOD_S)
+    assert mon.state == LifeState.INIT and not mon.torque_allowed
+    assert healthy(mon, 0) == LifeState.INIT  # nothing happens before arming
+    mon.begin_arming(1.0, 0)
+    assert mon.state == LifeState.ARMING and not mon.torque_allowed
+    # On the stand the sensors are not checked yet (the vehicle is held).
+    assert healthy(mon, 1, imu_age_cycles=100, pitch_rad=1.0) == LifeState.ARMING
+    mon.armed(2)
+    assert mon.state == LifeState.RUNNING and mon.torque_allowed
+
+
+def test_arming_timeout_is_a_fault() -> None:
+    mon = SafetyMonitor(SafetyConfig(arming_timeout_s=1.0), PERIOD_S)
+    mon.begin_arming(10.0, 0)
+    mon.check_arming(10.9, 5)
+    assert mon.state == LifeState.ARMING
+    mon.check_arming(11.1, 6)
+    assert mon.state == LifeState.FAULT and mon.cycle_entered == 6
+
+
+def test_drive_error_while_arming_is_a_fault() -> None:
+    mon = SafetyMonitor(SafetyConfig(), PERIOD_S)
+    mon.begin_arming(0.0, 0)
+    assert healthy(mon, 3, drive_faults=FAULT_DRIVE_ERROR) == LifeState.FAULT
+    assert mon.cause == FAULT_DRIVE_ERROR
+
+
+@pytest.mark.parametrize(
+    ("over", "bit", "state"),
+    [
+        ({"imu_age_cycles": 3}, FAULT_IMU_TIMEOUT, LifeState.SAFE),
+        ({"encoder_age_cycles": 3}, FAULT_ENCODER_TIMEOUT, LifeState.SAFE),
+        ({"pitch_rad": math.radians(30.5)}, FAULT_FALL, LifeState.SAFE),
+        ({"pitch_rad": -math.radians(30.5)}, FAULT_FALL, LifeState.SAFE),
+        ({"pitch_rad": math.nan}, FAULT_NONFINITE_INPUT, LifeState.SAFE),
+        ({"drive_faults": FAULT_DRIVE_ERROR}, FAULT_DRIVE_ERROR, LifeState.FAULT),
+        ({"drive_faults": FAULT_HEARTBEAT_LOST}, FAULT_HEARTBEAT_LOST, LifeState.FAULT),
+        ({"imu_errors_total": 6}, FAULT_IMU_ERRORS, LifeState.FAULT),
+    ],
+)
+def test_each_torque_off_row(over: dict[str, object], bit: int, state: LifeState) -> None:
+    mon = running_monitor()
+    for cycle in range(2, 10):
+        assert healthy(mon, cycle) == LifeState.RUNNING
+    assert healthy(mon, 10, **over) == state
+    assert mon.cause == bit and mon.fault & bit
+    assert not mon.torque_allowed and mon.latched and mon.cycle_entered == 10
+    # Latched: a healthy cycle afterwards does not bring the torque back.
+    assert healthy(mon, 11) == state
+
+
+def test_sensor_timeout_bound_is_three_cycles_by_default() -> None:
+    mon = running_monitor()
+    assert healthy(mon, 2, imu_age_cycles=1) == LifeState.RUNNING
+    assert healthy(mon, 3, imu_age_cycles=2) == LifeState.RUNNING
+    assert healthy(mon, 4, imu_age_cycles=3) == LifeState.SAFE
+
+
+def test_nonfinite_measurement_slot_is_caught() -> None:
+    for slot in Measurements.__slots__:
+        mon = running_monitor()
+        meas = Measurements()
+        setattr(meas, slot, math.inf)
+        assert healthy(mon, 5, meas=meas) == LifeState.SAFE, slot
+        assert mon.cause == FAULT_NONFINITE_INPUT
+
+
+def test_imu_error_budget_tolerates_sporadic_errors_and_trips_on_a_burst() -> None:
+    mon = running_monitor()
+    total = 0
+    for cycle in range(2, 2000):
+        if cycle % 20 == 0:  # one error every 20 cycles: 5 % of frames, leaked away
+            total += 1
+        assert healthy(mon, cycle, imu_errors_total=total) == LifeState.RUNNING
+    for k in range(6):
+        state = healthy(mon, 3000 + k, imu_errors_total=total + k + 1)
+    assert state == LifeState.FAULT and mon.cause == FAULT_IMU_ERRORS
+
+
+def test_output_fault_and_stop_request() -> None:
+    mon = running_monitor()
+    mon.output_fault(7)
+    assert mon.state == LifeState.FAULT and mon.cause == FAULT_NONFINITE_OUTPUT
+    mon2 = running_monitor()
+    mon2.request_stop(9)
+    assert mon2.state == LifeState.SAFE and mon2.fault == FAULT_NONE
+
+
+def test_rider_lost_is_a_controlled_stop_not_torque_off() -> None:
+    config = SafetyConfig(stop_decel_m_s2=0.5)
+    mon = running_monitor(config)
+    cmd = Commands()
+    cmd.speed_cmd_m_s = 0.8
+    cmd.yaw_ref_rad = 0.3
+    healthy(mon, 2, cmd=cmd)
+    assert mon.cmd_out.speed_cmd_m_s == 0.8
+    speeds = []
+    for cycle in range(3, 3 + 1000):
+        state = healthy(mon, cycle, rider_ok=False, cmd=cmd)
+        assert state == LifeState.STOPPING and mon.torque_allowed
+        speeds.append(mon.cmd_out.speed_cmd_m_s)
+        assert mon.cmd_out.yaw_ref_rad == 0.3  # heading held
+    assert mon.fault & FAULT_RIDER_LOST
+    # Monotone ramp at the configured deceleration, reaching 0 within 0.8/0.5 s = 800 cycles.
+    assert all(b <= a for a, b in itertools.pairwise(speeds))
+    assert speeds[0] == pytest.approx(0.8 - 0.5 * PERIOD_S)
+    assert speeds[799] == 0.0 and speeds[-1] == 0.0
+    # The rider comes back: running again with the rider's command.
+    assert healthy(mon, 5000, cmd=cmd) == LifeState.RUNNING
+    assert mon.cmd_out.speed_cmd_m_s == 0.8
+
+
+def test_corrupt_rider_command_values_are_a_controlled_stop() -> None:
+    mon = running_monitor()
+    cmd = Commands()
+    cmd.speed_cmd_m_s = math.nan
+    assert healthy(mon, 2, cmd=cmd) == LifeState.STOPPING
+    assert math.isfinite(mon.cmd_out.speed_cmd_m_s)
+
+
+def test_bad_config_names_the_field() -> None:
+    with pytest.raises(ValueError, match="sensor_timeout_cycles"):
+        SafetyConfig(sensor_timeout_cycles=0)
+    with pytest.raises(ValueError, match="fall_limit_rad"):
+        SafetyConfig(fall_limit_rad=math.nan)
+    with pytest.raises(ValueError, match="period_s"):
+        SafetyMonitor(SafetyConfig(), 0.0)
+
+
+floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
+
+
+@settings(max_examples=300, deadline=None)
+@given(value=floats, limit=st.floats(min_value=0.1, max_value=200.0))
+def test_final_clamp_is_finite_and_within_limits(value: float, limit: float) -> None:
+    out = saturate_torque_nm(value, limit)
+    assert math.isfinite(out) and abs(out) <= limit
+    if math.isfinite(value) and abs(value) <= limit:
+        assert out == value
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    values=st.lists(floats, min_size=12, max_size=12),
+    ages=st.tuples(st.integers(0, 10), st.integers(0, 10)),
+    errors=st.integers(0, 50),
+    drive=st.sampled_from([0, FAULT_DRIVE_ERROR, FAULT_HEARTBEAT_LOST]),
+    rider_ok=st.booleans(),
+)
+def test_fuzzed_inputs_give_a_defined_state_and_finite_command(
+    values: list[float],
+    ages: tuple[int, int],
+    errors: int,
+    drive: int,
+    rider_ok: bool,
+) -> None:
+    mon = running_monitor()
+    meas = Measurements()
+    for slot, value in zip(Measurements.__slots__, values, strict=False):
+        setattr(meas, slot, value)
+    cmd = Commands()
+    cmd.speed_cmd_m_s, cmd.yaw_ref_rad = values[10], values[11]
+    state = mon.update(2, ages[0], ages[1], errors, drive, meas, values[0], rider_ok, cmd)
+    assert state in LifeState
+    assert math.isfinite(mon.cmd_out.speed_cmd_m_s) and math.isfinite(mon.cmd_out.yaw_ref_rad)
+    finite = meas.all_finite()
+    must_trip = (
+        not finite
+        or not math.isfinite(values[0])
+        or abs(values[0]) > math.radians(30.0)
+        or max(ages) >= 3
+        or errors > 5
+        or drive != 0
+    )
+    assert mon.latched == must_trip
+    # Torque a control step might produce from garbage is still clamped before encoding.
+    for torque in values:
+        out = saturate_torque_nm(torque, mon.config.torque_limit_nm)
+        assert math.isfinite(out) and abs(out) <= mon.config.torque_limit_nm
