@@ -1,0 +1,56 @@
+# One image for every service in docker-compose.yml: the controller (etwrv-controller), the plant
+# emulator (etwrv-emulator), the bus logger (python -m can.logger) and the vcan set-up (ip).
+#
+#   docker build -t etwrv:local .                                   # public python base image
+#   tools/build-base-image && \
+#   docker build --build-arg BASE_IMAGE=etwrv-base:bookworm -t etwrv:local .   # no registry
+#
+# The base must be Debian-like with Python >= 3.11. python:3.11-slim has python3 and venv;
+# tools/build-base-image puts python3, python3-venv and python3-pip into its debootstrap rootfs
+# before importing it; any other Debian base without them gets them from apt below.
+ARG BASE_IMAGE=python:3.11-slim
+FROM ${BASE_IMAGE}
+
+ARG DEBIAN_FRONTEND=noninteractive
+RUN set -eux; \
+    need="iproute2"; \
+    python3 -c 'import venv, ensurepip' 2>/dev/null || need="$need python3 python3-venv python3-pip"; \
+    apt-get update; \
+    apt-get install -y --no-install-recommends $need; \
+    rm -rf /var/lib/apt/lists/*; \
+    python3 -c 'import sys; assert sys.version_info >= (3, 11), sys.version'
+
+# A venv keeps pip away from the system Python (Debian's is externally managed, PEP 668).
+RUN python3 -m venv /opt/etwrv
+ENV PATH=/opt/etwrv/bin:$PATH \
+    PYTHONUNBUFFERED=1 \
+    PYTHONDONTWRITEBYTECODE=1 \
+    PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1
+
+# Optional local wheels (see wheelhouse/README.md); `--build-arg PIP_NO_INDEX=1` uses only them.
+ARG PIP_NO_INDEX
+COPY wheelhouse /wheelhouse
+ENV PIP_FIND_LINKS=/wheelhouse
+
+# Dependencies first, read from pyproject.toml (the one list), so a source change does not
+# download numpy again.
+WORKDIR /src
+COPY pyproject.toml ./
+RUN python3 -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']))" > /tmp/requirements.txt \
+    && pip install -r /tmp/requirements.txt \
+    && rm /tmp/requirements.txt
+
+COPY README.md ./
+COPY dbc ./dbc
+COPY etwrv_can ./etwrv_can
+COPY firmware_py ./firmware_py
+COPY plant_emulator ./plant_emulator
+COPY etwrv ./etwrv
+RUN pip install --no-deps . \
+    && cd / && rm -rf /src \
+    && python -c "import etwrv_can.dbc, etwrv.scenarios" \
+    && mkdir -p /runs
+
+WORKDIR /runs
+CMD ["etwrv", "--help"]
