@@ -1,0 +1,96 @@
+"""State estimator from what the bus carries (the one place where ISO sensor axes become state).
+
+Inputs (firmware_py.signals.Measurements): ISO 8855 gyro (x fwd, y left, z up) and specific
+force, wheel angles/rates relative to the chassis (wheel-forward positive).
+
+Axis mapping (docs/conventions.md; chassis pitched by θ_p about the axle):
+    ω_p = gyro_y;   ω_y = gyro_x·sin θ_p − gyro_z·cos θ_p   (turning right positive)
+    accel_x = a·cos θ + h·ω̇_p − x_m·ω_p² − g·sin θ,  accel_z = a·sin θ − x_m·ω̇_p − h·ω_p² + g·cos θ
+where a is the forward acceleration of the axle and (x_m, h) the IMU mount (forward, up) from
+the axle. The accelerometer is corrected by the estimated a (filtered derivative of the wheel
+speed) and ω̇_p (filtered derivative of the gyro), then the tilt is
+θ_acc = atan2(−f_x, f_z) and fused with the integrated gyro in a complementary filter
+(crossover time constant tilt_time_constant_s).
+
+Speed: v = R·(ω_L,rel + ω_R,rel)/2 + R·ω_p. Yaw rate: a weighted blend of the gyro and the
+odometry R·(ω_L,rel − ω_R,rel)/D (the pitch rate cancels in the difference); yaw is its
+integral from release, yaw error = yaw − yaw_ref.
+"""
+
+from __future__ import annotations
+
+import math
+
+from firmware_py.control.config import ControlConfig
+from firmware_py.signals import Measurements
+
+
+class StateEstimator:
+    """Complementary tilt filter, wheel/gyro speed, blended yaw; allocation-free update()."""
+
+    def __init__(self, config: ControlConfig) -> None:
+        self.cfg = config
+        self.pitch_rad = 0.0
+        self.pitch_rate_rad_s = 0.0
+        self.speed_m_s = 0.0
+        self.yaw_rad = 0.0
+        self.yaw_rate_rad_s = 0.0
+        self.accel_m_s2 = 0.0
+        self.pitch_acc_rad_s2 = 0.0
+        self.initialised = False
+        self._last_speed = 0.0
+        self._last_rate = 0.0
+
+    def reset(self) -> None:
+        """Forget everything; the next update re-initialises the tilt from the accelerometer."""
+        self.pitch_rad = 0.0
+        self.pitch_rate_rad_s = 0.0
+        self.speed_m_s = 0.0
+        self.yaw_rad = 0.0
+        self.yaw_rate_rad_s = 0.0
+        self.accel_m_s2 = 0.0
+        self.pitch_acc_rad_s2 = 0.0
+        self.initialised = False
+        self._last_speed = 0.0
+        self._last_rate = 0.0
+
+    def update(self, m: Measurements, dt_s: float) -> None:
+        """Advance the estimate by one sample (inputs already checked finite)."""
+        c = self.cfg
+        r = c.wheel_radius_m
+        rate = m.gyro_y_rad_s
+        speed = r * 0.5 * (m.left_rel_rate_rad_s + m.right_rel_rate_rad_s) + r * rate
+        if not self.initialised:
+            self.pitch_rad = math.atan2(-m.accel_x_m_s2, m.accel_z_m_s2)
+            self._last_speed = speed
+            self._last_rate = rate
+            self.initialised = True
+        # Filtered derivatives for the accelerometer correction.
+        alpha_d = dt_s / (c.accel_filter_time_constant_s + dt_s)
+        self.accel_m_s2 += alpha_d * ((speed - self._last_speed) / dt_s - self.accel_m_s2)
+        self.pitch_acc_rad_s2 += alpha_d * ((rate - self._last_rate) / dt_s
+                                            - self.pitch_acc_rad_s2)
+        self._last_speed = speed
+        self._last_rate = rate
+        th = self.pitch_rad
+        s = math.sin(th)
+        co = math.cos(th)
+        h = c.imu_mount_z_m
+        xm = c.imu_mount_x_m
+        a = self.accel_m_s2
+        wdot = self.pitch_acc_rad_s2
+        fx = m.accel_x_m_s2 - (a * co + h * wdot - xm * rate * rate)
+        fz = m.accel_z_m_s2 - (a * s - h * rate * rate - xm * wdot)
+        th_acc = math.atan2(-fx, fz)
+        # Complementary filter: gyro integration, accelerometer pull with time constant tau.
+        k = dt_s / (c.tilt_time_constant_s + dt_s)
+        th_pred = th + rate * dt_s
+        self.pitch_rad = th_pred + k * (th_acc - th_pred)
+        self.pitch_rate_rad_s = rate
+        self.speed_m_s = speed
+        th = self.pitch_rad
+        yaw_gyro = m.gyro_x_rad_s * math.sin(th) - m.gyro_z_rad_s * math.cos(th)
+        yaw_odo = r * (m.left_rel_rate_rad_s - m.right_rel_rate_rad_s) / c.track_width_m
+        w = c.yaw_gyro_weight
+        self.yaw_rate_rad_s = w * yaw_gyro + (1.0 - w) * yaw_odo
+        self.yaw_rad += self.yaw_rate_rad_s * dt_s

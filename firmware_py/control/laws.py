@@ -1,0 +1,172 @@
+"""The control laws: adaptive sliding posture/speed and yaw laws (FWNN or FBFN), and LQR.
+
+Posture and speed (paper eqs 28, 30, 34, 44; deviations in docs/control.md):
+    η1 = ω_p + k_p2·θ_p,  S1 = η1,  S2 = v_e + k_I·∫v_e dt,  S = r1·S1 + r2·S2
+    C_θ = f̂(θ_p, ω_p, v, v*) − ĝ_p·sgn(Δ·S) + K5·sat(S/Φ) + K6·S
+With Δ = r1·B4 + r2·B2 < 0 (only its sign is used), −ĝ_p·sgn(Δ·S) = +ĝ_p·sat(S/Φ), and the
+adaptation (eq 44) Ẇ = −r_W·φ·Δ·S becomes Ẇ = r_W'·φ·S with r_W' = r_W·|Δ|.
+
+Yaw (eqs 11, 13, 25):
+    s_y = ω_y + K_y·θ_y,e,  C_y = −f̂6(θ_y,e, ω_y) − (k1 + ĝ_y)·sat(s_y/Φ_y) − k2·s_y
+with Ẇ_y = r_Wy'·φ_y·s_y (B6 > 0 folded into the rate).
+
+Both adapt on the dead-zoned surface (zero inside a fraction of the boundary layer), so sensor
+noise inside the layer cannot make the parameters drift; ĝ is kept in [0, g_bound].
+
+LQR: C_θ = −K_p·[∫v_e, v_e, θ_p, ω_p], C_y = −K_y·[θ_y,e, ω_y] with gains from the config.
+All classes preallocate in __init__; update() is allocation-free scalar arithmetic.
+"""
+
+from __future__ import annotations
+
+from firmware_py.control.config import ControlConfig
+from firmware_py.control.fwnn import WaveletNetwork
+
+
+def _sat(x: float) -> float:
+    return -1.0 if x < -1.0 else (1.0 if x > 1.0 else x)
+
+
+def _dead_zone(s: float, width: float) -> float:
+    if s > width:
+        return s - width
+    if s < -width:
+        return s + width
+    return 0.0
+
+
+class PostureLaw:
+    """Adaptive sliding posture-and-speed law with a 4-input network (FWNN or FBFN)."""
+
+    def __init__(self, config: ControlConfig, basis: str) -> None:
+        c = config
+        self.cfg = c
+        self.net = WaveletNetwork(
+            4, c.n_nodes, c.posture_input_range, basis=basis, seed=c.init_seed,
+            center_spread=c.init_center_spread, center_bound=c.center_bound,
+            dilation_min=c.dilation_min, dilation_max=c.dilation_max,
+            weight_bound=c.weight_bound_nm,
+        )
+        self._x = [0.0, 0.0, 0.0, 0.0]
+        self.g_hat = 0.0
+        self.speed_integral_m = 0.0
+        self.surface = 0.0
+        self.f_hat = 0.0
+
+    def reset(self) -> None:
+        """Initial parameters and zero integral."""
+        self.net.reset()
+        self.g_hat = 0.0
+        self.speed_integral_m = 0.0
+        self.surface = 0.0
+        self.f_hat = 0.0
+
+    def update(self, pitch_rad: float, pitch_rate_rad_s: float, speed_m_s: float,
+               speed_ref_m_s: float, dt_s: float, adapt: bool = True) -> float:
+        """C_θ [N·m] for one cycle; adapts the network and ĝ unless adapt is False."""
+        c = self.cfg
+        v_e = speed_m_s - speed_ref_m_s
+        z = self.speed_integral_m + v_e * dt_s
+        lim = c.speed_integral_limit_m
+        self.speed_integral_m = -lim if z < -lim else (lim if z > lim else z)
+        s = c.r1 * (pitch_rate_rad_s + c.kp2 * pitch_rad) + c.r2 * (
+            v_e + c.speed_integral_gain * self.speed_integral_m
+        )
+        self.surface = s
+        x = self._x
+        x[0] = pitch_rad
+        x[1] = pitch_rate_rad_s
+        x[2] = speed_m_s
+        x[3] = speed_ref_m_s
+        f_hat = self.net.evaluate(x)
+        self.f_hat = f_hat
+        phi_b = c.posture_boundary_layer
+        torque = f_hat + (self.g_hat + c.k5_nm) * _sat(s / phi_b) + c.k6_nm_s_rad * s
+        if adapt:
+            e = _dead_zone(s, c.adapt_dead_zone * phi_b)  # −sgn(Δ)·S, Δ < 0
+            self.net.adapt(e, dt_s, c.posture_rate_w, c.posture_rate_c, c.posture_rate_omega)
+            g = self.g_hat + dt_s * c.posture_rate_g * abs(e)
+            self.g_hat = g if g < c.g_bound_nm else c.g_bound_nm
+        return torque
+
+
+class YawLaw:
+    """Adaptive sliding yaw law with a 2-input network (FWNN or FBFN)."""
+
+    def __init__(self, config: ControlConfig, basis: str) -> None:
+        c = config
+        self.cfg = c
+        self.net = WaveletNetwork(
+            2, c.n_nodes, c.yaw_input_range, basis=basis, seed=c.init_seed + 1,
+            center_spread=c.init_center_spread, center_bound=c.center_bound,
+            dilation_min=c.dilation_min, dilation_max=c.dilation_max,
+            weight_bound=c.weight_bound_nm,
+        )
+        self._x = [0.0, 0.0]
+        self.g_hat = 0.0
+        self.surface = 0.0
+
+    def reset(self) -> None:
+        """Initial parameters."""
+        self.net.reset()
+        self.g_hat = 0.0
+        self.surface = 0.0
+
+    def update(self, yaw_err_rad: float, yaw_rate_rad_s: float, dt_s: float,
+               adapt: bool = True) -> float:
+        """C_y [N·m] for one cycle."""
+        c = self.cfg
+        s = yaw_rate_rad_s + c.ky * yaw_err_rad
+        self.surface = s
+        x = self._x
+        x[0] = yaw_err_rad
+        x[1] = yaw_rate_rad_s
+        f_hat = self.net.evaluate(x)
+        phi_b = c.yaw_boundary_layer
+        torque = -f_hat - (c.k1_nm + self.g_hat) * _sat(s / phi_b) - c.k2_nm_s_rad * s
+        if adapt:
+            e = _dead_zone(s, c.adapt_dead_zone * phi_b)  # B6·s_y, B6 > 0
+            self.net.adapt(e, dt_s, c.yaw_rate_w, c.yaw_rate_c, c.yaw_rate_omega)
+            g = self.g_hat + dt_s * c.yaw_rate_g * abs(e)
+            self.g_hat = g if g < c.g_bound_nm else c.g_bound_nm
+        return torque
+
+
+class LqrPostureLaw:
+    """C_θ = −K·[∫v_e, v_e, θ_p, ω_p] (gains designed on the linearisation)."""
+
+    def __init__(self, config: ControlConfig) -> None:
+        self.cfg = config
+        self.speed_integral_m = 0.0
+
+    def reset(self) -> None:
+        """Zero integral."""
+        self.speed_integral_m = 0.0
+
+    def update(self, pitch_rad: float, pitch_rate_rad_s: float, speed_m_s: float,
+               speed_ref_m_s: float, dt_s: float, adapt: bool = True) -> float:
+        """C_θ [N·m] for one cycle (adapt is ignored)."""
+        c = self.cfg
+        k = c.lqr_posture_gains
+        v_e = speed_m_s - speed_ref_m_s
+        z = self.speed_integral_m + v_e * dt_s
+        lim = c.speed_integral_limit_m
+        self.speed_integral_m = -lim if z < -lim else (lim if z > lim else z)
+        return -(k[0] * self.speed_integral_m + k[1] * v_e + k[2] * pitch_rad
+                 + k[3] * pitch_rate_rad_s)
+
+
+class LqrYawLaw:
+    """C_y = −K_y·[θ_y,e, ω_y]."""
+
+    def __init__(self, config: ControlConfig) -> None:
+        self.cfg = config
+
+    def reset(self) -> None:
+        """Stateless."""
+
+    def update(self, yaw_err_rad: float, yaw_rate_rad_s: float, dt_s: float,
+               adapt: bool = True) -> float:
+        """C_y [N·m] for one cycle."""
+        k = self.cfg.lqr_yaw_gains
+        return -(k[0] * yaw_err_rad + k[1] * yaw_rate_rad_s)

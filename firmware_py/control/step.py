@@ -1,0 +1,163 @@
+"""The control step: measurements + commands + dt → wheel torques, once per cycle.
+
+``ControlStep(config, controller)`` with controller "fwnn" (the paper's method), "fbfn" (ref [12]:
+Gaussian basis, otherwise identical) or "lqr" (gains from the config). ``update()`` is real-time
+safe: no allocation, no I/O, no clock. Order of one cycle:
+
+1. any non-finite input (or dt ≤ 0) → torque 0, FAULT_NONFINITE_INPUT, no state change;
+2. estimator update (docs/control.md); |θ̂_p| beyond the fall limit → torque 0, FAULT_FALL
+   (latched until reset(): a fallen vehicle must not spin its wheels);
+3. speed-reference shaping: v* follows the rider command at ≤ accel_limit_m_s2;
+4. posture law → C_θ, yaw law → C_y;
+5. mixer (eq 5) with balance priority: C_θ limited to ±2·T_max, C_y to the headroom left,
+   C_L = (C_θ + C_y)/2, C_R = (C_θ − C_y)/2, so |C_L|, |C_R| ≤ T_max; FAULT_SATURATED when a
+   limit acted; a non-finite result → torque 0, FAULT_NONFINITE_OUTPUT, laws reset.
+"""
+
+from __future__ import annotations
+
+import math
+
+from firmware_py.control.config import CONTROLLERS, ControlConfig
+from firmware_py.control.estimator import StateEstimator
+from firmware_py.control.laws import LqrPostureLaw, LqrYawLaw, PostureLaw, YawLaw
+from firmware_py.signals import (
+    FAULT_FALL,
+    FAULT_NONE,
+    FAULT_NONFINITE_INPUT,
+    FAULT_NONFINITE_OUTPUT,
+    FAULT_SATURATED,
+    Commands,
+    Measurements,
+    TorqueOutput,
+)
+
+
+class ControlStep:
+    """One controller instance: estimator, both laws, mixer, limits, fault bits."""
+
+    def __init__(self, config: ControlConfig | None = None, controller: str = "fwnn") -> None:
+        if controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
+        self.config = config if config is not None else ControlConfig()
+        self.controller = controller
+        self.estimator = StateEstimator(self.config)
+        self.posture: PostureLaw | LqrPostureLaw
+        self.yaw: YawLaw | LqrYawLaw
+        if controller == "lqr":
+            self.posture = LqrPostureLaw(self.config)
+            self.yaw = LqrYawLaw(self.config)
+        else:
+            basis = "mexican_hat" if controller == "fwnn" else "gaussian"
+            self.posture = PostureLaw(self.config, basis)
+            self.yaw = YawLaw(self.config, basis)
+        self.speed_ref_m_s = 0.0
+        self.yaw_err_rad = 0.0
+        self.torque_pitch_nm = 0.0
+        self.torque_yaw_nm = 0.0
+        self.fault = FAULT_NONE
+        self.fallen = False
+        self.cycles = 0
+
+    # Read-only estimates for the status frame.
+    @property
+    def pitch_rad(self) -> float:
+        """Estimated pitch (forward lean positive)."""
+        return self.estimator.pitch_rad
+
+    @property
+    def speed_m_s(self) -> float:
+        """Estimated forward speed."""
+        return self.estimator.speed_m_s
+
+    @property
+    def yaw_rad(self) -> float:
+        """Estimated yaw since release (turning right positive)."""
+        return self.estimator.yaw_rad
+
+    def reset(self) -> None:
+        """Back to the start-up state (estimator, adaptation, integrals, latched fall)."""
+        self.estimator.reset()
+        self.posture.reset()
+        self.yaw.reset()
+        self.speed_ref_m_s = 0.0
+        self.yaw_err_rad = 0.0
+        self.torque_pitch_nm = 0.0
+        self.torque_yaw_nm = 0.0
+        self.fault = FAULT_NONE
+        self.fallen = False
+        self.cycles = 0
+
+    def observe(self, meas: Measurements, dt_s: float) -> None:
+        """Estimator-only cycle while the vehicle is held on its stand (no torque, no
+        adaptation): lets the tilt filter converge before release. Non-finite input is ignored."""
+        if meas.all_finite() and math.isfinite(dt_s) and dt_s > 0.0:
+            self.estimator.update(meas, dt_s)
+            self.estimator.yaw_rad = 0.0
+
+    @staticmethod
+    def _zero(out: TorqueOutput, fault: int) -> None:
+        out.torque_left_nm = 0.0
+        out.torque_right_nm = 0.0
+        out.fault = fault
+
+    def update(self, meas: Measurements, cmd: Commands, dt_s: float, out: TorqueOutput) -> None:
+        """One control cycle; fills `out` (finite, within ±torque_limit_nm, fault bits)."""
+        isf = math.isfinite
+        if not (
+            meas.all_finite()
+            and isf(cmd.speed_cmd_m_s)
+            and isf(cmd.yaw_ref_rad)
+            and isf(dt_s)
+            and dt_s > 0.0
+        ):
+            self.fault = FAULT_NONFINITE_INPUT | (FAULT_FALL if self.fallen else 0)
+            self._zero(out, self.fault)
+            return
+        c = self.config
+        est = self.estimator
+        est.update(meas, dt_s)
+        self.cycles += 1
+        if self.fallen or abs(est.pitch_rad) > c.fall_limit_rad:
+            self.fallen = True
+            self.fault = FAULT_FALL
+            self._zero(out, self.fault)
+            return
+        # Speed reference shaping (rate limit), same for every controller.
+        lim = c.speed_cmd_limit_m_s
+        target = cmd.speed_cmd_m_s
+        target = -lim if target < -lim else (lim if target > lim else target)
+        step = c.accel_limit_m_s2 * dt_s
+        delta = target - self.speed_ref_m_s
+        delta = -step if delta < -step else (step if delta > step else delta)
+        self.speed_ref_m_s += delta
+        self.yaw_err_rad = est.yaw_rad - cmd.yaw_ref_rad
+        c_pitch = self.posture.update(
+            est.pitch_rad, est.pitch_rate_rad_s, est.speed_m_s, self.speed_ref_m_s, dt_s
+        )
+        c_yaw = self.yaw.update(self.yaw_err_rad, est.yaw_rate_rad_s, dt_s)
+        fault = FAULT_NONE
+        if not (isf(c_pitch) and isf(c_yaw)):
+            self.posture.reset()
+            self.yaw.reset()
+            self.fault = FAULT_NONFINITE_OUTPUT
+            self._zero(out, self.fault)
+            return
+        t_max = c.torque_limit_nm
+        total = 2.0 * t_max
+        if c_pitch > total or c_pitch < -total:
+            c_pitch = total if c_pitch > 0.0 else -total
+            fault = FAULT_SATURATED
+        room = total - abs(c_pitch)
+        if c_yaw > room or c_yaw < -room:
+            c_yaw = room if c_yaw > 0.0 else -room
+            fault = FAULT_SATURATED
+        self.torque_pitch_nm = c_pitch
+        self.torque_yaw_nm = c_yaw
+        left = 0.5 * (c_pitch + c_yaw)
+        right = 0.5 * (c_pitch - c_yaw)
+        # Rounding can put a wheel a few ulp over the limit: clamp once more.
+        out.torque_left_nm = t_max if left > t_max else (-t_max if left < -t_max else left)
+        out.torque_right_nm = t_max if right > t_max else (-t_max if right < -t_max else right)
+        self.fault = fault
+        out.fault = fault
