@@ -14,6 +14,9 @@ API:
     Vehicle.accelerations() -> (v̇ [m/s²], ω̇_p [rad/s²], ω̇_y [rad/s²]) at the current state
                                    and the inputs of the last step (also the attributes
                                    v_dot_m_s2, pitch_acc_rad_s2, yaw_acc_rad_s2)
+    Vehicle.evaluate_rates(v_m_s, pitch_rad, pitch_rate_rad_s, yaw_rate_rad_s,
+                           torque_left_nm, torque_right_nm) -> (v̇, ω̇_p, ω̇_y)
+    Vehicle.wheel_rel_angles_rad() -> (φ_L − θ_p, φ_R − θ_p)
     Vehicle.wheel_rates_rad_s() -> (φ̇_L, φ̇_R), Vehicle.energy_j() -> float
     Vehicle.fallen                 True once the chassis reached pitch_stop_rad
 
@@ -172,6 +175,21 @@ class Vehicle:
         )
         wyd = qy / (self._yaw0 + self._kyaw * s * s)
         return vd, wpd, wyd
+
+    def evaluate_rates(
+        self,
+        v_m_s: float,
+        pitch_rad: float,
+        pitch_rate_rad_s: float,
+        yaw_rate_rad_s: float,
+        torque_left_nm: float,
+        torque_right_nm: float,
+    ) -> tuple[float, float, float]:
+        """(v̇, ω̇_p, ω̇_y) at an arbitrary point with the given torques held from now on and the
+        current disturbances; the state is not touched (for Jacobians and checks)."""
+        self._tq_l = float(torque_left_nm)
+        self._tq_r = float(torque_right_nm)
+        return self._rates(v_m_s, pitch_rad, pitch_rate_rad_s, yaw_rate_rad_s)
 
     def step(
         self, torque_left_nm: float, torque_right_nm: float, dt_s: float, substeps: int = 4

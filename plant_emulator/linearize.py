@@ -75,7 +75,7 @@ def linearize(params: VehicleParams) -> Linearization:
     i11, i12, i22 = jp / det, -m12 / det, m11 / det
     # Generalized-force sensitivities (forward row, pitch row).
     qv_v, qv_wp = -2.0 * (b + ba) / (r * r), 2.0 * ba / r
-    qp_th, qp_v, qp_wp = m12 * params.gravity_m_s2, 2.0 * ba / r, -2.0 * ba
+    qp_th, qp_v, qp_wp = m12 * params.gravity_m_s2, 2.0 * ba / r, 0.0 - 2.0 * ba
     qv_c, qp_c = 1.0 / r, -1.0  # per unit C_θ
     qv_w = 1.0 / r  # per unit wheel disturbance (no pitch component)
     yaw0 = mp.yaw0
