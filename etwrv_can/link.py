@@ -1,0 +1,126 @@
+"""The thin python-can adapter: open the bus through python-can's own configuration, and the
+kernel receive filters of each side. No bus abstraction beyond this.
+
+Configuration is python-can's (``can.util.load_config``): explicit arguments, then
+``CAN_INTERFACE`` / ``CAN_CHANNEL`` / ``CAN_BITRATE`` / ``CAN_CONFIG``, then ``~/can.conf`` and the
+other python-can config files. Only when none of them names an interface does this module fall
+back to ``socketcan`` on ``vcan0`` (and only then to channel ``vcan0``).
+
+Command lines use ``can.cli``'s bus options (:func:`add_bus_arguments`) and
+:func:`open_bus_from_args`.
+
+Filters: the controller wakes only for drive -> host frames of its two nodes, the IMU frames and
+the rider command (:func:`controller_filters`); the emulator only for frames addressed to its
+nodes (:func:`emulator_filters`, the same node-ID mask the ODrive firmware subscribes with).
+SocketCAN applies them in the kernel; other interfaces in ``BusABC.recv``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import can
+import can.cli
+import can.util
+from can.typechecking import CanFilter
+
+from etwrv_can.odrive import Cmd
+
+DEFAULT_INTERFACE = "socketcan"
+DEFAULT_CHANNEL = "vcan0"
+STD_MASK = 0x7FF
+NODE_MASK = 0x7E0  # CAN Simple: the node ID bits of a standard ID
+
+# Drive -> host frames the controller listens to.
+DRIVE_TO_HOST: tuple[Cmd, ...] = (
+    Cmd.HEARTBEAT, Cmd.GET_MOTOR_ERROR, Cmd.GET_ENCODER_ERROR, Cmd.GET_ENCODER_ESTIMATES,
+    Cmd.GET_IQ, Cmd.GET_BUS_VOLTAGE_CURRENT, Cmd.GET_CONTROLLER_ERROR,
+)
+IMU_IDS: tuple[int, ...] = (0x174, 0x178, 0x17C)
+RIDER_CMD_ID = 0x1A0
+CTRL_STATUS_ID = 0x300
+PLANT_TRUTH_ID = 0x7F0
+
+_BUS_KEYWORDS = ("channel", "interface", "bitrate", "fd", "data_bitrate", "timing")
+
+
+def _configured(key: str, given: dict[str, Any]) -> bool:
+    """True when ``key`` comes from the arguments, the environment or a python-can file."""
+    if given.get(key) is not None:
+        return True
+    if can.util.load_environment_config().get(key):
+        return True
+    return bool(can.util.load_file_config().get(key))
+
+
+def open_bus(
+    channel: str | int | None = None,
+    interface: str | None = None,
+    receive_own_messages: bool = False,
+    can_filters: Sequence[CanFilter] | None = None,
+    **kwargs: Any,
+) -> can.BusABC:
+    """Open the bus via ``can.Bus`` (python-can's configuration), default socketcan/vcan0.
+
+    Raises python-can's own errors (``can.CanInterfaceNotImplementedError``,
+    ``can.CanInitializationError``, ``OSError``) when the bus cannot be opened.
+    """
+    config: dict[str, Any] = {k: v for k, v in kwargs.items() if v is not None}
+    if channel is not None:
+        config["channel"] = channel
+    if interface is not None:
+        config["interface"] = interface
+    if not _configured("interface", config):
+        config["interface"] = DEFAULT_INTERFACE
+        if not _configured("channel", config):
+            config["channel"] = DEFAULT_CHANNEL
+    return can.Bus(
+        receive_own_messages=receive_own_messages,
+        can_filters=list(can_filters) if can_filters is not None else None,
+        **config,
+    )
+
+
+def add_bus_arguments(parser: argparse.ArgumentParser, prefix: str | None = None) -> None:
+    """python-can's standard bus options (``can.cli.add_bus_arguments``) on ``parser``."""
+    can.cli.add_bus_arguments(parser, filter_arg=False, prefix=prefix)
+
+
+def open_bus_from_args(
+    namespace: argparse.Namespace,
+    can_filters: Sequence[CanFilter] | None = None,
+    receive_own_messages: bool = False,
+    prefix: str | None = None,
+) -> can.BusABC:
+    """Open the bus from options added by :func:`add_bus_arguments` (unset ones: config)."""
+    config: dict[str, Any] = {}
+    for keyword in _BUS_KEYWORDS:
+        key = f"{prefix}_{keyword}" if prefix else keyword
+        if key in namespace:
+            config[keyword] = getattr(namespace, key)
+    kw_key = f"{prefix}_bus_kwargs" if prefix else "bus_kwargs"
+    if kw_key in namespace and getattr(namespace, kw_key):
+        config.update(getattr(namespace, kw_key))
+    return open_bus(can_filters=can_filters, receive_own_messages=receive_own_messages, **config)
+
+
+def _exact(ids: Iterable[int]) -> list[CanFilter]:
+    return [{"can_id": i, "can_mask": STD_MASK, "extended": False} for i in ids]
+
+
+def controller_filters(node_ids: Iterable[int]) -> list[CanFilter]:
+    """Drive -> host frames of ``node_ids``, the three IMU frames and the rider command."""
+    ids = [n << 5 | cmd for n in node_ids for cmd in DRIVE_TO_HOST]
+    return _exact([*ids, *IMU_IDS, RIDER_CMD_ID])
+
+
+def emulator_filters(node_ids: Iterable[int]) -> list[CanFilter]:
+    """Every frame addressed to the emulated nodes (host -> drive commands and RTR requests)."""
+    return [{"can_id": n << 5, "can_mask": NODE_MASK, "extended": False} for n in node_ids]
+
+
+def monitor_filters() -> list[CanFilter]:
+    """Status and plant truth only (a passive monitor that ignores the fast frames)."""
+    return _exact([CTRL_STATUS_ID, PLANT_TRUTH_ID])
