@@ -2,7 +2,8 @@
 
 Posture and speed: state [∫v_e, v_e, θ_p, ω_p] (the integral gives zero steady-state speed error
 under constant disturbances, as the sliding laws' integral term does), input C_θ:
-    d/dt ∫v_e = v_e,  v̇ = A22·v + A23·θ + A24·ω + B2·C_θ,  θ̇ = ω,  ω̇ = A42·v + A43·θ + A44·ω + B4·C_θ
+    d/dt ∫v_e = v_e,  v̇ = A22·v + A23·θ + A24·ω + B2·C_θ,  θ̇ = ω,
+    ω̇ = A42·v + A43·θ + A44·ω + B4·C_θ
 Yaw: state [θ_y,e, ω_y], ω̇_y = A66·ω_y + B6·C_y. u = −K·x; the gains go into
 ControlConfig.lqr_posture_gains / lqr_yaw_gains (firmware_py cannot import plant_emulator).
 """

@@ -264,13 +264,13 @@ class Scenario:
 
         params = ImuParams(**dict(self.sensors.imu))
         if not self.sensors.noise:
-            zeros = {
-                f.name: 0.0
-                for f in dataclasses.fields(params)
-                if ("noise" in f.name or "bias" in f.name) and isinstance(getattr(params, f.name),
-                                                                         float)
+            ideal: dict[str, Any] = {
+                "gyro_noise_rad_s": 0.0,
+                "accel_noise_m_s2": 0.0,
+                "gyro_bias_rad_s": (0.0, 0.0, 0.0),
+                "accel_bias_m_s2": (0.0, 0.0, 0.0),
             }
-            params = dataclasses.replace(params, **zeros)
+            params = dataclasses.replace(params, **ideal)
         return params
 
     def drive_params(self) -> Any:

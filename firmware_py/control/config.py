@@ -30,19 +30,19 @@ class ControlConfig:
     torque_limit_nm: float = 50.0  # per wheel
     fall_limit_rad: float = math.radians(30.0)
     speed_cmd_limit_m_s: float = 3.0
-    accel_limit_m_s2: float = 0.45  # speed-reference shaping (all controllers)
+    accel_limit_m_s2: float = 0.5  # speed-reference shaping (all controllers)
     # Estimator.
     tilt_time_constant_s: float = 0.8  # complementary filter crossover
     accel_filter_time_constant_s: float = 0.03  # v̇ and ω̇_p used to correct the accelerometer
     yaw_gyro_weight: float = 0.5  # yaw rate = w·gyro + (1 − w)·odometry
     # Posture and speed sliding law (eqs 28, 30, 34; with the integral speed error, control.md).
     r1: float = 1.0
-    r2: float = 0.35
-    kp2: float = 4.0
-    speed_integral_gain: float = 0.8  # S2 = v_e + k_I·∫v_e
+    r2: float = 0.5
+    kp2: float = 1.8
+    speed_integral_gain: float = 0.5  # S2 = v_e + k_I·∫v_e
     speed_integral_limit_m: float = 2.0
     k5_nm: float = 5.0
-    k6_nm_s_rad: float = 250.0
+    k6_nm_s_rad: float = 300.0
     posture_boundary_layer: float = 0.05  # Φ of sat(S/Φ), rad/s
     # Yaw sliding law (eqs 11, 13).
     ky: float = 3.0
