@@ -1,0 +1,60 @@
+"""Record the whole bus of a run to a log file that python-can and cantools read.
+
+The format follows the file name, as python-can's ``can.Logger`` chooses it: ``.log`` is the
+candump text format (the default: ``cantools decode`` and ``candump``-style tools read it),
+``.asc`` Vector ASCII, ``.blf`` Vector binary. The recorder runs in a thread of the orchestrating
+process with its own bus handle, so it hears every frame both processes send.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import can
+
+
+class BusRecorder:
+    """A thread that writes every received frame to ``path`` until :meth:`stop`."""
+
+    def __init__(self, bus: can.BusABC, path: str | Path) -> None:
+        self.path = Path(path)
+        self._bus = bus
+        self._writer: Any = can.Logger(str(self.path))
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="bus-recorder", daemon=True)
+        self.frames = 0
+        self._by_id: Counter[int] = Counter()
+        self.error: BaseException | None = None
+
+    def start(self) -> None:
+        """Start recording."""
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                msg = self._bus.recv(0.05)
+                if msg is not None:
+                    self._writer.on_message_received(msg)
+                    self.frames += 1
+                    self._by_id[msg.arbitration_id] += 1
+        except Exception as exc:  # reported by stop(); the run goes on without a log
+            self.error = exc
+
+    def stop(self) -> int:
+        """Stop, flush and close the log; return the number of frames written."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self._writer.stop()
+        return self.frames
+
+    def frames_of(self, arbitration_id: int) -> int:
+        """Frames recorded so far with this arbitration ID (for a progress display)."""
+        return self._by_id[arbitration_id]
+
+    def close_bus(self) -> None:
+        """Shut the recorder's bus handle down (after :meth:`stop`)."""
+        self._bus.shutdown()

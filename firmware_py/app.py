@@ -1,0 +1,343 @@
+"""The controller firmware: bus adapters + safety + control step, driven by the fixed-step loop.
+
+One cycle (``ControllerApp.on_cycle``), real-time safe (nothing of ours allocated per cycle):
+
+1. both drive clients ``poll`` (bring-up, heartbeat watchdog);
+2. ARMING: both axes confirmed in closed loop → RUNNING in this same cycle;
+3. the safety monitor runs the fault table (sample ages, IMU rejections, drive faults, NaN,
+   fall) and gives the command to use (the rider's, or a ramp to 0 when it is lost);
+4. RUNNING/STOPPING: the control step → wheel torques → final clamp → Set_Input_Torque ×2;
+5. entering SAFE/FAULT: torque 0 and IDLE to both axes, CTRL_STATUS at once;
+6. CTRL_STATUS at its rate; one row of the controller trace.
+
+Time: with the ``timer`` trigger the adapters see ``time.monotonic``; with ``sync`` (lockstep,
+the emulator is the clock) they see the sample clock ``cycles × period``, so heartbeat and rider
+timeouts are in simulated time and a lockstep run is deterministic.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+import numpy as np
+
+from etwrv_can.codec import Codec
+from etwrv_can.link import CTRL_STATUS_ID, IMU_IDS, RIDER_CMD_ID
+from firmware_py.control.config import ControlConfig
+from firmware_py.control.step import ControlStep
+from firmware_py.loop import TRIGGER_SYNC, TRIGGER_TIMER, FixedStepLoop
+from firmware_py.odrive_client import OdriveClient, OdriveClientConfig
+from firmware_py.safety import LifeState, SafetyConfig, SafetyMonitor, saturate_torque_nm
+from firmware_py.sensor_rx import ImuRx, RiderRx
+from firmware_py.signals import (
+    FAULT_FALL,
+    FAULT_NONFINITE_INPUT,
+    FAULT_NONFINITE_OUTPUT,
+    Commands,
+    Measurements,
+    TorqueOutput,
+)
+
+LOG = logging.getLogger(__name__)
+
+TRACE_COLUMNS: tuple[str, ...] = (
+    "mono_s", "cycle", "state", "est_pitch_rad", "est_speed_m_s", "est_yaw_rad", "fault",
+    "torque_left_nm", "torque_right_nm", "latency_s",
+)
+_TRACE_CHUNK = 30_000  # rows per block (60 s at 500 Hz); a new block is the only allocation
+
+
+@dataclass(frozen=True)
+class AppConfig:
+    """Everything the controller process is configured with (the CLI fills it)."""
+
+    rate_hz: float = 500.0
+    trigger: str = TRIGGER_TIMER
+    controller: str = "fwnn"
+    control: ControlConfig = field(default_factory=ControlConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    left_node: int = 0
+    right_node: int = 1
+    left_direction: int = 1
+    right_direction: int = 1
+    status_rate_hz: float = 100.0
+    # Set_Limits Velocity_Limit. In torque mode ODrive clamps the torque to
+    # vel_gain·(vel_limit − vel) (enable_torque_mode_vel_limit); with the default vel_gain of
+    # 1/6 N·m/(turn/s) a limit of 50 turns/s caps the torque at 8.3 N·m. 400 turns/s keeps that
+    # clamp above the 50 N·m torque limit.
+    vel_limit_turns_s: float = 400.0
+    sync_timeout_s: float = 0.5
+    exit_on_safe: bool = False
+    exit_grace_s: float = 0.05
+    max_runtime_s: float | None = None
+    record_trace: bool = True
+
+    def __post_init__(self) -> None:
+        if not (10.0 <= self.rate_hz <= 10000.0):
+            raise ValueError(f"rate_hz must be in [10, 10000], got {self.rate_hz!r}")
+        if self.trigger not in (TRIGGER_TIMER, TRIGGER_SYNC):
+            raise ValueError(f"trigger must be timer or sync, got {self.trigger!r}")
+        if not (0.0 < self.status_rate_hz <= self.rate_hz):
+            raise ValueError("status_rate_hz must be in (0, rate_hz]")
+        if self.left_node == self.right_node or not (
+            0 <= self.left_node <= 10 and 0 <= self.right_node <= 10
+        ):
+            raise ValueError("node IDs must differ and be in 0..10")
+
+
+class ControllerApp:
+    """The wired-up firmware; ``run()`` blocks until stopped and returns the exit code."""
+
+    def __init__(self, bus: can.BusABC, config: AppConfig) -> None:
+        self.bus = bus
+        self.config = config
+        self.period_s = 1.0 / config.rate_hz
+        self.sync = config.trigger == TRIGGER_SYNC
+        codec = Codec()
+        self.meas = Measurements()
+        self.rider_cmd = Commands()
+        self.out = TorqueOutput()
+        send = bus.send
+        self.left = OdriveClient(codec, OdriveClientConfig(
+            node_id=config.left_node, side="left", direction=config.left_direction,
+            velocity_limit_turns_s=config.vel_limit_turns_s), self.meas, send)
+        self.right = OdriveClient(codec, OdriveClientConfig(
+            node_id=config.right_node, side="right", direction=config.right_direction,
+            velocity_limit_turns_s=config.vel_limit_turns_s), self.meas, send)
+        self.imu = ImuRx(codec, self.meas)
+        self.rider = RiderRx(codec, self.rider_cmd)
+        self.step = ControlStep(config.control, config.controller)
+        self.safety = SafetyMonitor(config.safety, self.period_s)
+        self.torque_limit_nm = min(config.safety.torque_limit_nm, config.control.torque_limit_nm)
+        self._status = codec.frame("CTRL_STATUS")
+        assert self._status.arbitration_id == CTRL_STATUS_ID
+        self._status_every = max(1, round(config.rate_hz / config.status_rate_hz))
+        self.loop = FixedStepLoop(
+            recv=bus.recv, on_frame=self.on_frame, on_cycle=self.on_cycle,
+            period_s=self.period_s, trigger=config.trigger, sample_ready=self.sample_ready,
+            sync_timeout_s=config.sync_timeout_s,
+        )
+        # Sample bookkeeping.
+        self._imu_seen = 0
+        self._enc_seen_l = 0
+        self._enc_seen_r = 0
+        self._imu_cycle = 0
+        self._enc_cycle_l = 0
+        self._enc_cycle_r = 0
+        self.last_sample_cycle = -1
+        self._sample_mono_s = math.nan
+        self._virtual_s = 0.0
+        # Outcome.
+        self.shutdown_done = False
+        self.latched_cycle = -1
+        self._latched_mono_s = math.inf
+        self._start_mono_s = 0.0
+        self.stop_requested = False
+        self.tx_errors = 0
+        # Trace and latency (preallocated blocks).
+        self._blocks: list[np.ndarray] = [np.zeros((_TRACE_CHUNK, len(TRACE_COLUMNS)))]
+        self._row = 0
+
+    # ------------------------------------------------------------------ receive
+    def _now(self, mono_s: float) -> float:
+        return self._virtual_s if self.sync else mono_s
+
+    def on_frame(self, msg: can.Message, mono_s: float) -> None:
+        """Dispatch one received frame to its adapter (real-time safe)."""
+        aid = msg.arbitration_id
+        now = self._now(mono_s)
+        if aid in IMU_IDS:
+            self.imu.on_frame(msg, now)
+            if self.imu.samples != self._imu_seen:
+                self._sample_mono_s = mono_s
+        elif aid == RIDER_CMD_ID:
+            self.rider.on_frame(msg, now)
+        elif not self.left.on_frame(msg, now):
+            self.right.on_frame(msg, now)
+
+    def sample_ready(self) -> bool:
+        """A complete sensor sample (IMU and both encoders) newer than the last cycle's."""
+        return (
+            self.imu.samples != self._imu_seen
+            and self.left.encoder_seq != self._enc_seen_l
+            and self.right.encoder_seq != self._enc_seen_r
+        )
+
+    # ------------------------------------------------------------------ one cycle
+    def on_cycle(self, mono_s: float, cycle: int) -> None:
+        """One control cycle (see the module docstring)."""
+        if self.sync:
+            self._virtual_s = (cycle + 1) * self.period_s
+        now = self._now(mono_s)
+        left, right, safety, imu = self.left, self.right, self.safety, self.imu
+        # Sample ages (in cycles since the newest sample of each source).
+        if imu.samples != self._imu_seen:
+            self._imu_seen = imu.samples
+            self._imu_cycle = cycle
+            self.last_sample_cycle = cycle
+        if left.encoder_seq != self._enc_seen_l:
+            self._enc_seen_l = left.encoder_seq
+            self._enc_cycle_l = cycle
+        if right.encoder_seq != self._enc_seen_r:
+            self._enc_seen_r = right.encoder_seq
+            self._enc_cycle_r = cycle
+        imu_age = cycle - self._imu_cycle
+        enc_age = cycle - min(self._enc_cycle_l, self._enc_cycle_r)
+        if self.sync and self._imu_cycle != cycle:
+            # Sync trigger: a cycle without a new sample is a sync timeout (the emulator is
+            # the clock, so no sample for sync_timeout_s means it is gone).
+            imu_age = enc_age = self.config.safety.sensor_timeout_cycles
+        left.poll(now)
+        right.poll(now)
+        if self.stop_requested and not safety.latched:
+            safety.request_stop(cycle)
+        state = safety.state
+        if state == LifeState.INIT:
+            safety.begin_arming(now, cycle)
+        elif state == LifeState.ARMING:
+            safety.check_arming(now, cycle)
+            if left.running and right.running:
+                safety.armed(cycle)
+                self._imu_cycle = self._enc_cycle_l = self._enc_cycle_r = cycle
+                imu_age = enc_age = 0
+        drive_faults = left.fault_bits | right.fault_bits
+        safety.update(cycle, imu_age, enc_age, imu.rejected, drive_faults, self.meas,
+                      self.step.pitch_rad, self.rider.ok(now), self.rider_cmd)
+        out = self.out
+        if safety.torque_allowed:
+            self.step.update(self.meas, safety.cmd_out, self.period_s, out)
+            fault = out.fault
+            tl = out.torque_left_nm
+            tr = out.torque_right_nm
+            if fault & FAULT_NONFINITE_OUTPUT or not (math.isfinite(tl) and math.isfinite(tr)):
+                safety.output_fault(cycle)
+            elif fault & (FAULT_FALL | FAULT_NONFINITE_INPUT):
+                safety.trip(fault & (FAULT_FALL | FAULT_NONFINITE_INPUT), cycle)
+            else:
+                left.set_torque(saturate_torque_nm(tl, self.torque_limit_nm))
+                right.set_torque(saturate_torque_nm(tr, self.torque_limit_nm))
+        else:
+            out.torque_left_nm = 0.0
+            out.torque_right_nm = 0.0
+        if safety.latched and not self.shutdown_done:
+            self._enter_safe(now, mono_s, cycle)
+        elif cycle % self._status_every == 0:
+            self.send_status(cycle)
+        if self.config.record_trace:
+            self._record(mono_s, cycle)
+        if self._should_exit(mono_s):
+            self.loop.request_stop()
+
+    def _enter_safe(self, now: float, mono_s: float, cycle: int) -> None:
+        self.left.shutdown(now)
+        self.right.shutdown(now)
+        self.shutdown_done = True
+        self.latched_cycle = cycle
+        self._latched_mono_s = mono_s
+        self.send_status(cycle)
+        LOG.warning(
+            "%s at cycle %d: cause 0x%03x, faults 0x%03x; torque 0 and IDLE sent",
+            self.safety.state.name, cycle, self.safety.cause, self.safety.fault,
+        )
+
+    def _should_exit(self, mono_s: float) -> bool:
+        cfg = self.config
+        if cfg.exit_on_safe and self.shutdown_done:
+            return mono_s - self._latched_mono_s >= cfg.exit_grace_s
+        if self.stop_requested and self.shutdown_done:
+            return True
+        return cfg.max_runtime_s is not None and mono_s - self._start_mono_s >= cfg.max_runtime_s
+
+    def send_status(self, cycle: int) -> None:
+        """Send CTRL_STATUS (state, faults, counters, estimates); never raises."""
+        v = self._status.values
+        v.STATE = int(self.safety.state)
+        v.OVERRUN_CNT = min(self.loop.stats.overruns, 255)
+        v.CYCLE_CNT = cycle & 0xFFF
+        v.FAULT_CODE = self.safety.fault | self.out.fault
+        v.EST_PITCH = self.step.pitch_rad
+        v.EST_SPEED = self.step.speed_m_s
+        try:
+            self.bus.send(self._status.encode())
+        except can.CanError:
+            self.tx_errors += 1
+
+    def _record(self, mono_s: float, cycle: int) -> None:
+        block = self._blocks[-1]
+        i = self._row
+        if i == block.shape[0]:
+            block = np.zeros((_TRACE_CHUNK, len(TRACE_COLUMNS)))
+            self._blocks.append(block)
+            i = self._row = 0
+        latency = math.nan
+        if self.safety.torque_allowed and self._imu_cycle == cycle:
+            latency = time.monotonic() - self._sample_mono_s
+        row = block[i]
+        row[0] = mono_s
+        row[1] = cycle
+        row[2] = int(self.safety.state)
+        row[3] = self.step.pitch_rad
+        row[4] = self.step.speed_m_s
+        row[5] = self.step.yaw_rad
+        row[6] = self.safety.fault | self.out.fault
+        row[7] = self.out.torque_left_nm
+        row[8] = self.out.torque_right_nm
+        row[9] = latency
+        self._row = i + 1
+
+    # ------------------------------------------------------------------ run and results
+    def trace(self) -> np.ndarray:
+        """The recorded rows (not real-time safe)."""
+        full = self._blocks[:-1]
+        return np.vstack([*full, self._blocks[-1][: self._row]])
+
+    def request_stop(self) -> None:
+        """Orderly stop from a signal handler: SAFE, torque 0, IDLE, then the loop returns."""
+        self.stop_requested = True
+        if self.safety.state in (LifeState.INIT, LifeState.ARMING):
+            self.loop.request_stop()
+
+    def run(self) -> int:
+        """Run until stopped; return 0 (orderly) or 3 (ended by a fault)."""
+        self._start_mono_s = time.monotonic()
+        try:
+            self.loop.run()
+        finally:
+            if not self.shutdown_done:
+                now = self._now(time.monotonic())
+                self.safety.request_stop(self.loop.stats.cycles)
+                self._enter_safe(now, time.monotonic(), self.loop.stats.cycles)
+        return 0 if self.safety.cause == 0 else 3
+
+    def stats(self) -> dict[str, Any]:
+        """Counters and latencies for the stats file."""
+        tr = self.trace()
+        lat = tr[:, 9] if len(tr) else np.zeros(0)
+        lat = lat[np.isfinite(lat)] * 1e6
+        return {
+            "trigger": self.config.trigger,
+            "controller": self.config.controller,
+            "rate_hz": self.config.rate_hz,
+            "loop": self.loop.stats.as_dict(),
+            "state": LifeState(self.safety.state).name,
+            "fault_bits": int(self.safety.fault),
+            "cause_bits": int(self.safety.cause),
+            "latched_cycle": self.latched_cycle,
+            "last_sample_cycle": self.last_sample_cycle,
+            "cycles_from_last_sample_to_latched": (
+                self.latched_cycle - self.last_sample_cycle if self.latched_cycle >= 0 else None
+            ),
+            "latency_us": {
+                "n": int(lat.size),
+                "p50": float(np.percentile(lat, 50)) if lat.size else None,
+                "p99": float(np.percentile(lat, 99)) if lat.size else None,
+                "max": float(lat.max()) if lat.size else None,
+            },
+            "imu_rejected": int(self.imu.rejected),
+            "tx_errors": int(self.tx_errors + self.left.tx_errors + self.right.tx_errors),
+        }

@@ -1,0 +1,264 @@
+"""The emulator process: plant + two ODrive axes + IMU + rider on the bus, real time or lockstep.
+
+Per sample k (one control period): heartbeats when due (every 100 ms), encoder estimates of both
+axes, IMU TX1–TX3 (TX3 completes the sample), rider command every 20 ms, plant truth every 10 ms.
+
+* ``lockstep``: the emulator is the clock. After publishing sample k it waits for a
+  Set_Input_Torque from both axes (at most ``lockstep_timeout_s``; on the stand a short
+  ``stand_step_s``), then integrates one period. A command that does not come is what a real
+  drive would see: the setpoint is held and the drive's watchdog (in simulated time) expires.
+* ``realtime``: absolute deadlines on time.monotonic (next += period); frames received until the
+  deadline are applied at once (torque "as it arrives"), the physics advances one period per
+  deadline; missed periods are integrated back to back and counted (``late_steps``).
+
+The stand: held upright until a heartbeat reporting CLOSED_LOOP_CONTROL has gone out for both
+axes (the controller goes RUNNING on it and its next torque is the control law's), then released
+at the scenario's initial state with the sample of that very step.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import can
+
+from etwrv_can.codec import Codec
+from etwrv_can.odrive import AxisState, Cmd
+from plant_emulator.plant_sim import TRACE_COLUMNS, PlantSim
+from plant_emulator.scenario_io import PlantPlan
+from plant_emulator.sensor_tx import SensorTx
+
+LOG = logging.getLogger(__name__)
+
+MODES = ("realtime", "lockstep")
+HEARTBEAT_PERIOD_S = 0.1
+RIDER_PERIOD_S = 0.02
+TRUTH_PERIOD_S = 0.01
+
+
+@dataclass(frozen=True)
+class EmulatorConfig:
+    """Settings of the emulator process (the CLI fills them)."""
+
+    mode: str = "realtime"
+    nodes: tuple[int, int] = (0, 1)
+    directions: tuple[int, int] = (1, 1)
+    watchdog_timeout_s: float = 0.1
+    lockstep_timeout_s: float = 0.5
+    stand_step_s: float = 0.002
+    stand_timeout_s: float = 30.0
+    duration_s: float | None = None
+    send_truth: bool = True
+    tail_s: float = 0.0  # keep publishing after the scenario (tests of the controller's end)
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.nodes[0] == self.nodes[1]:
+            raise ValueError("the two node IDs must differ")
+
+
+class EmulatorApp:
+    """The wired-up emulator; ``run()`` returns the exit code."""
+
+    def __init__(self, bus: can.BusABC, plan: PlantPlan, config: EmulatorConfig) -> None:
+        self.bus = bus
+        self.plan = plan
+        self.config = config
+        codec = Codec()
+        self.sim = PlantSim(plan, codec, self._send, config.nodes, config.directions,
+                            config.watchdog_timeout_s)
+        self.tx = SensorTx(codec, self._send)
+        self.dt_s = self.sim.dt_s
+        self.duration_s = config.duration_s if config.duration_s is not None else plan.duration_s
+        self._torque_ids = tuple(n << 5 | Cmd.SET_INPUT_TORQUE for n in config.nodes)
+        self._torque_seen = [False, False]
+        self.last_frame_sim_s: list[float | None] = [None, None]
+        self._hb_every = max(1, round(HEARTBEAT_PERIOD_S / self.dt_s))
+        self._rider_every = max(1, round(RIDER_PERIOD_S / self.dt_s))
+        self._truth_every = max(1, round(TRUTH_PERIOD_S / self.dt_s))
+        self.sim_s = 0.0  # emulator clock (stand included): the axes' time base
+        self.k = 0
+        self.rows: list[list[float]] = []
+        self.release_sim_s: float | None = None
+        self.release_mono_s: float | None = None
+        self.late_steps = 0
+        self.lockstep_timeouts = 0
+        self.tx_errors = 0
+        self.end_reason = ""
+        self.stop_requested = False
+
+    # ------------------------------------------------------------------ bus
+    def _send(self, msg: can.Message) -> None:
+        try:
+            self.bus.send(msg)
+        except can.CanError:
+            self.tx_errors += 1
+
+    def _on_frame(self, msg: can.Message) -> None:
+        aid = msg.arbitration_id
+        for i, axis in enumerate(self.sim.axes):
+            if axis.on_frame(msg, self.sim_s):
+                self.last_frame_sim_s[i] = self.sim_s
+                if aid == self._torque_ids[i]:
+                    self._torque_seen[i] = True
+                return
+
+    # ------------------------------------------------------------------ one sample
+    def _publish(self) -> bool:
+        """Publish sample k; return True when it released the vehicle."""
+        sim = self.sim
+        k = self.k
+        for axis in sim.axes:
+            axis.poll(self.sim_s)  # watchdog, reboot
+        released_now = False
+        if k % self._hb_every == 0:
+            for axis in sim.axes:
+                axis.publish_heartbeat()
+            if not sim.released and sim.both_closed_loop:
+                sim.release()
+                released_now = True
+                self.release_sim_s = self.sim_s
+                self.release_mono_s = time.monotonic()
+        for axis in sim.axes:
+            axis.publish_estimates()
+        sim.imu.sample(sim.vehicle)
+        self.tx.send_imu(sim.imu)
+        t = sim.t_s
+        if k % self._rider_every == 0:
+            self.tx.send_rider(self.plan.speed_cmd.value_at(t), self.plan.yaw_ref.value_at(t))
+        if self.config.send_truth and k % self._truth_every == 0:
+            st = sim.vehicle.state
+            self.tx.send_truth(st[2], st[1], st[4])
+        self._torque_seen[0] = self._torque_seen[1] = False
+        return released_now
+
+    def _finish_sample(self, mono_s: float) -> None:
+        sim = self.sim
+        if sim.released and sim.t_s < self.duration_s - 0.5 * self.dt_s:
+            row = [float("nan")] * len(TRACE_COLUMNS)
+            sim.trace_row(row, mono_s)
+            self.rows.append(row)
+        sim.advance()
+        sim.note_idle(self.sim_s)
+        self.k += 1
+        self.sim_s = self.k * self.dt_s
+
+    def _done(self) -> bool:
+        sim = self.sim
+        if self.stop_requested:
+            return True
+        if sim.released:
+            return sim.t_s >= self.duration_s + self.config.tail_s - 0.5 * self.dt_s
+        if self.sim_s > self.config.stand_timeout_s:
+            self.end_reason = "controller never armed"
+            return True
+        return False
+
+    # ------------------------------------------------------------------ modes
+    def _wait_torques(self, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        recv = self.bus.recv
+        while not (self._torque_seen[0] and self._torque_seen[1]):
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                return False
+            msg = recv(remaining)
+            if msg is not None:
+                self._on_frame(msg)
+        return True
+
+    def _drain(self) -> None:
+        recv = self.bus.recv
+        msg = recv(0.0)
+        while msg is not None:
+            self._on_frame(msg)
+            msg = recv(0.0)
+
+    def run_lockstep(self) -> None:
+        """The emulator is the clock (see the module docstring)."""
+        cfg = self.config
+        missed_in_a_row = 0
+        while not self._done():
+            self._publish()
+            mono = time.monotonic()
+            if self.sim.released:
+                timeout = cfg.lockstep_timeout_s if missed_in_a_row < 3 else cfg.stand_step_s
+                if self._wait_torques(timeout):
+                    missed_in_a_row = 0
+                else:
+                    self.lockstep_timeouts += 1
+                    missed_in_a_row += 1
+            else:
+                self._wait_torques(cfg.stand_step_s)
+            self._drain()
+            self._finish_sample(mono)
+
+    def run_realtime(self) -> None:
+        """Physics on its own clock, torque applied as it arrives."""
+        recv = self.bus.recv
+        period = self.dt_s
+        next_deadline = time.monotonic()
+        while not self._done():
+            mono = time.monotonic()
+            self._publish()
+            next_deadline += period
+            now = time.monotonic()
+            while now < next_deadline:
+                msg = recv(next_deadline - now)
+                if msg is not None:
+                    self._on_frame(msg)
+                now = time.monotonic()
+            if now - next_deadline > period:
+                self.late_steps += 1
+            self._finish_sample(mono)
+
+    def run(self) -> int:
+        """Run the scenario; 0 when it played to the end, 3 when the controller never armed."""
+        if self.config.mode == "lockstep":
+            self.run_lockstep()
+        else:
+            self.run_realtime()
+        for axis in self.sim.axes:
+            axis.poll(self.sim_s)
+        if not self.end_reason:
+            self.end_reason = "end of scenario"
+        return 0 if self.sim.released else 3
+
+    # ------------------------------------------------------------------ results
+    def write_outputs(self, out_dir: Path) -> None:
+        """emulator_trace.csv (TRACE_COLUMNS) and emulator.json (summary)."""
+        out_dir.mkdir(parents=True, exist_ok=True)
+        with (out_dir / "emulator_trace.csv").open("w", encoding="utf-8") as fh:
+            fh.write(",".join(TRACE_COLUMNS) + "\n")
+            fault_i = TRACE_COLUMNS.index("fault")
+            for row in self.rows:
+                fh.write(",".join(
+                    ("0" if i == fault_i else repr(v)) for i, v in enumerate(row)
+                ) + "\n")
+        (out_dir / "emulator.json").write_text(json.dumps(self.summary(), indent=1))
+
+    def summary(self) -> dict[str, Any]:
+        """What happened, for the orchestrator and the tests."""
+        sim = self.sim
+        return {
+            "mode": self.config.mode,
+            "end_reason": self.end_reason,
+            "samples": self.k,
+            "rows": len(self.rows),
+            "release_sim_s": self.release_sim_s,
+            "release_mono_s": self.release_mono_s,
+            "idle_sim_s": sim.idle_times_s,
+            "last_frame_sim_s": self.last_frame_sim_s,
+            "axis_state": [AxisState(a.state).name for a in sim.axes],
+            "axis_error": [int(a.axis_error) for a in sim.axes],
+            "watchdog_timeout_s": self.config.watchdog_timeout_s,
+            "late_steps": self.late_steps,
+            "lockstep_timeouts": self.lockstep_timeouts,
+            "tx_errors": self.tx_errors + self.tx.tx_errors,
+        }
