@@ -83,7 +83,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 arming_timeout_s=args.arming_timeout_s),
             left_node=args.left_node, right_node=args.right_node,
             left_direction=args.left_direction, right_direction=args.right_direction,
-            status_rate_hz=args.status_rate_hz, vel_limit_turns_s=args.vel_limit_turns_s, sync_timeout_s=args.sync_timeout_s,
+            status_rate_hz=args.status_rate_hz, vel_limit_turns_s=args.vel_limit_turns_s,
+            sync_timeout_s=args.sync_timeout_s,
             exit_on_safe=args.exit_on_safe, max_runtime_s=args.max_runtime_s,
             record_trace=args.trace_out is not None or args.stats_out is not None,
         )
