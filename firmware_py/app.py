@@ -200,6 +200,8 @@ class ControllerApp:
         if state == LifeState.INIT:
             safety.begin_arming(now, cycle)
         elif state == LifeState.ARMING:
+            if self._imu_cycle == cycle:
+                self.step.observe(self.meas, self.period_s)  # on the stand: estimator only
             safety.check_arming(now, cycle)
             if left.running and right.running:
                 safety.armed(cycle)

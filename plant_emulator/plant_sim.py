@@ -6,9 +6,10 @@ each axis' drive turns the last torque setpoint into applied wheel torque (curre
 zero unless the axis is in CLOSED_LOOP_CONTROL), the plant integrates with 4 RK4 sub-steps under
 the scenario's disturbances, and the encoders measure the wheel angle relative to the chassis.
 
-On the stand (before :meth:`release`) the vehicle is held upright and at rest: the drives run,
-but nothing moves. :meth:`release` puts it at the scenario's initial state; the scenario's clock
-(``t_s``) starts there.
+On the stand (before :meth:`release`) the chassis is held in the scenario's initial pose with no
+acceleration (the IMU sees gravity only, as in etwrv/inprocess.py, so the controller's estimator
+converges there): the drives run, nothing moves. :meth:`release` lets go at the scenario's
+initial state; the scenario's clock (``t_s``) starts there.
 """
 
 from __future__ import annotations
@@ -92,9 +93,9 @@ class PlantSim:
         self.steps = 0
         self._last_dist = (math.nan, math.nan, math.nan)
         self.idle_times_s: list[float | None] = [None, None]
-        self.vehicle.set_state()
-        for axis, rel in zip(self.axes, self.vehicle.wheel_rel_angles_rad(), strict=True):
-            axis.drive.reset_encoder(rel)
+        self._set_initial()
+        v = self.vehicle
+        v.v_dot_m_s2 = v.pitch_acc_rad_s2 = v.yaw_acc_rad_s2 = 0.0  # held by the stand
 
     @property
     def both_closed_loop(self) -> bool:
@@ -115,6 +116,15 @@ class PlantSim:
         self.released = True
         self.t_s = 0.0
         self.steps = 0
+
+    def _set_initial(self) -> None:
+        p = self.plan
+        self.vehicle.set_state(
+            v_m_s=p.speed_m_s, pitch_rad=p.pitch_rad, pitch_rate_rad_s=p.pitch_rate_rad_s,
+            yaw_rate_rad_s=p.yaw_rate_rad_s,
+        )
+        for axis, rel in zip(self.axes, self.vehicle.wheel_rel_angles_rad(), strict=True):
+            axis.drive.reset_encoder(rel)
 
     def commanded_wheel_torque_nm(self, side: int) -> float:
         """The wheel torque the controller asked for (its setpoint, before the drive)."""
