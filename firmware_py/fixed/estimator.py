@@ -1,0 +1,106 @@
+"""State estimator in Q8.24: the float estimator's equations (firmware_py.control.estimator)
+with table sin/cos/atan2 and saturating integer arithmetic.
+
+Every state (pitch, pitch rate, speed, yaw, yaw rate, filtered v̇ and ω̇_p) is Q8.24, so the
+yaw angle saturates at ±128 rad (20 turns from release; docs/fixed_point.md). The filter
+coefficients dt/(τ + dt) are computed with one integer division per cycle, so a varying dt is
+handled exactly as in the float estimator.
+"""
+
+from __future__ import annotations
+
+from firmware_py.control.config import ControlConfig
+from firmware_py.fixed.qmath import (
+    FRAC24,
+    ONE24,
+    add,
+    atan2_24,
+    check_fits,
+    cos24,
+    div,
+    mul24,
+    sin24,
+    sub,
+)
+
+
+class FixedStateEstimator:
+    """Complementary tilt filter, wheel/gyro speed, blended yaw; all values Q8.24."""
+
+    def __init__(self, config: ControlConfig) -> None:
+        c = config
+        self.radius = check_fits("wheel_radius_m", c.wheel_radius_m, FRAC24)
+        self.half_radius = check_fits("wheel_radius_m", 0.5 * c.wheel_radius_m, FRAC24)
+        self.radius_over_track = check_fits(
+            "track_width_m", c.wheel_radius_m / c.track_width_m, FRAC24
+        )
+        self.mount_z = check_fits("imu_mount_z_m", c.imu_mount_z_m, FRAC24)
+        self.mount_x = check_fits("imu_mount_x_m", c.imu_mount_x_m, FRAC24)
+        self.tau_tilt = check_fits("tilt_time_constant_s", c.tilt_time_constant_s, FRAC24)
+        self.tau_accel = check_fits(
+            "accel_filter_time_constant_s", c.accel_filter_time_constant_s, FRAC24
+        )
+        self.gyro_weight = check_fits("yaw_gyro_weight", c.yaw_gyro_weight, FRAC24)
+        self.pitch = 0
+        self.pitch_rate = 0
+        self.speed = 0
+        self.yaw = 0
+        self.yaw_rate = 0
+        self.accel = 0
+        self.pitch_acc = 0
+        self.initialised = False
+        self._last_speed = 0
+        self._last_rate = 0
+
+    def reset(self) -> None:
+        """Forget everything; the next update re-initialises the tilt from the accelerometer."""
+        self.pitch = 0
+        self.pitch_rate = 0
+        self.speed = 0
+        self.yaw = 0
+        self.yaw_rate = 0
+        self.accel = 0
+        self.pitch_acc = 0
+        self.initialised = False
+        self._last_speed = 0
+        self._last_rate = 0
+
+    def update(self, gyro_x: int, gyro_y: int, gyro_z: int, accel_x: int, accel_z: int,
+               left_rate: int, right_rate: int, dt: int) -> None:
+        """Advance by one sample; every argument in Q8.24 (rad/s, m/s², s), dt > 0."""
+        rate = gyro_y
+        speed = add(mul24(add(left_rate, right_rate), self.half_radius), mul24(rate, self.radius))
+        if not self.initialised:
+            self.pitch = atan2_24(-accel_x, accel_z)
+            self._last_speed = speed
+            self._last_rate = rate
+            self.initialised = True
+        alpha_d = div(dt, add(self.tau_accel, dt), FRAC24)
+        dv = div(sub(speed, self._last_speed), dt, FRAC24)
+        self.accel = add(self.accel, mul24(sub(dv, self.accel), alpha_d))
+        dw = div(sub(rate, self._last_rate), dt, FRAC24)
+        self.pitch_acc = add(self.pitch_acc, mul24(sub(dw, self.pitch_acc), alpha_d))
+        self._last_speed = speed
+        self._last_rate = rate
+        th = self.pitch
+        s = sin24(th)
+        co = cos24(th)
+        a = self.accel
+        wdot = self.pitch_acc
+        rate_sq = mul24(rate, rate)
+        fx = sub(accel_x, sub(add(mul24(a, co), mul24(wdot, self.mount_z)),
+                              mul24(rate_sq, self.mount_x)))
+        fz = sub(accel_z, sub(sub(mul24(a, s), mul24(rate_sq, self.mount_z)),
+                              mul24(wdot, self.mount_x)))
+        th_acc = atan2_24(-fx, fz)
+        k = div(dt, add(self.tau_tilt, dt), FRAC24)
+        th_pred = add(th, mul24(rate, dt))
+        self.pitch = add(th_pred, mul24(sub(th_acc, th_pred), k))
+        self.pitch_rate = rate
+        self.speed = speed
+        th = self.pitch
+        yaw_gyro = sub(mul24(gyro_x, sin24(th)), mul24(gyro_z, cos24(th)))
+        yaw_odo = mul24(sub(left_rate, right_rate), self.radius_over_track)
+        w = self.gyro_weight
+        self.yaw_rate = add(mul24(yaw_gyro, w), mul24(yaw_odo, ONE24 - w))
+        self.yaw = add(self.yaw, mul24(self.yaw_rate, dt))
