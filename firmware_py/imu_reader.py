@@ -74,6 +74,16 @@ class ImuReader:
         return (self.bad_dlc + self.bad_crc + self.bad_status + self.out_of_range
                 + self.bad_counter + self.stale)
 
+    @property
+    def rejected(self) -> int:
+        """Same as ``errors_total`` (the name firmware_py.app reads)."""
+        return self.errors_total
+
+    @property
+    def samples(self) -> int:
+        """Same as ``sample_seq``: complete samples accepted so far."""
+        return self.sample_seq
+
     def rejections(self) -> dict[str, int]:
         """The rejection counters by name (for statistics; allocates, not for the hot path)."""
         return {name: getattr(self, name) for name in REJECTIONS}

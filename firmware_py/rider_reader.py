@@ -60,6 +60,10 @@ class RiderReader:
         """A valid command arrived within ``timeout_s`` and the rider enables riding."""
         return self.enable and now_s - self.stamp_s <= self.timeout_s
 
+    def ok(self, now_s: float) -> bool:
+        """Same as :meth:`rider_ok` (the name firmware_py.app reads)."""
+        return self.rider_ok(now_s)
+
     def on_frame(self, msg: can.Message, now_s: float) -> bool:
         """Take a frame; True when it carried the rider command ID (accepted or rejected)."""
         if msg.is_error_frame or msg.is_extended_id or msg.arbitration_id != RIDER_CMD_ID:

@@ -171,6 +171,7 @@ def test_missed_samples_counted_not_rejected() -> None:
     p.frames(sample())  # two samples lost on the way
     p.feed(p.frames(sample()))
     assert p.rx.sample_seq == 2 and p.rx.missed_samples == 2 and p.rx.errors_total == 0
+    assert p.rx.samples == 2 and p.rx.rejected == 0
 
 
 def test_foreign_error_and_remote_frames() -> None:

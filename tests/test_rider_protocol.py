@@ -44,7 +44,7 @@ def test_round_trip(speed: float, yaw: float, enable: bool) -> None:
     assert p.rx.frames_ok == 1 and p.rx.errors_total == 0
     assert p.cmd.speed_cmd_m_s == pytest.approx(speed, abs=0.0005 + 1e-12)
     assert p.cmd.yaw_ref_rad == pytest.approx(yaw, abs=0.00005 + 1e-9)
-    assert p.rx.rider_ok(1.05) is enable
+    assert p.rx.rider_ok(1.05) is enable and p.rx.ok(1.05) is enable
     assert not p.rx.rider_ok(1.2)  # stale after the timeout
 
 
