@@ -1,5 +1,6 @@
 # One image for every service in docker-compose.yml: the controller (etwrv-controller), the plant
-# emulator (etwrv-emulator), the bus logger (python -m can.logger) and the vcan set-up (ip).
+# emulator (etwrv-emulator), the bus logger (python -m can.logger), the vcan set-up (ip) and the
+# run's prepare/report steps (etwrv-compose-run).
 #
 #   docker build -t etwrv:local .                                   # public python base image
 #   tools/build-base-image && \
@@ -47,9 +48,12 @@ COPY etwrv_can ./etwrv_can
 COPY firmware_py ./firmware_py
 COPY plant_emulator ./plant_emulator
 COPY etwrv ./etwrv
+# The two one-shot steps around a compose run (prepare / report), see docker-compose.yml.
+COPY tools/compose_run.py /opt/etwrv/bin/etwrv-compose-run
 RUN pip install --no-deps . \
     && cd / && rm -rf /src \
-    && python -c "import etwrv_can.dbc, etwrv.scenarios" \
+    && chmod 755 /opt/etwrv/bin/etwrv-compose-run \
+    && python -c "from etwrv_can.dbc import dbc_path; dbc_path()" \
     && mkdir -p /runs
 
 WORKDIR /runs

@@ -1,7 +1,8 @@
 """Locate and load the project's CAN database, etwrv.dbc.
 
 The file lives in ``dbc/`` at the top of the repository; an installed wheel carries it as the
-package ``etwrv_can.dbc``. :func:`dbc_path` finds it through :mod:`importlib.resources` first
+data package ``etwrv_can.data`` (not ``etwrv_can.dbc``: that name is this module, and in a wheel
+a package directory of the same name would shadow it). :func:`dbc_path` finds it through :mod:`importlib.resources` first
 and falls back to the checkout, so it works both installed and from a source tree.
 """
 
@@ -14,6 +15,7 @@ import cantools
 from cantools.database.can import Database
 
 DBC_FILE_NAME = "etwrv.dbc"
+DBC_PACKAGE = "etwrv_can.data"
 
 
 def dbc_path() -> pathlib.Path:
@@ -23,13 +25,13 @@ def dbc_path() -> pathlib.Path:
     """
     tried: list[str] = []
     try:
-        resource = importlib.resources.files("etwrv_can.dbc") / DBC_FILE_NAME
+        resource = importlib.resources.files(DBC_PACKAGE) / DBC_FILE_NAME
         candidate = pathlib.Path(str(resource))
         if candidate.is_file():
             return candidate
         tried.append(str(candidate))
     except (ModuleNotFoundError, TypeError):
-        tried.append("package etwrv_can.dbc")
+        tried.append(f"package {DBC_PACKAGE}")
     checkout = pathlib.Path(__file__).resolve().parent.parent / "dbc" / DBC_FILE_NAME
     if checkout.is_file():
         return checkout

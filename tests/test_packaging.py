@@ -103,13 +103,15 @@ def test_wheel_holds_the_dbc_scenarios_and_console_scripts(built_wheel: Path) ->
                                       if n.endswith(".dist-info/entry_points.txt")))
     dbc_entries = [n for n in names if n.endswith("/etwrv.dbc")]
     assert dbc_entries, "etwrv.dbc is not in the wheel"
-    assert all(n.startswith("etwrv_can/") for n in dbc_entries), dbc_entries
+    assert all(n.startswith("etwrv_can/data/") for n in dbc_entries), dbc_entries
     shipped = sorted(p.name for p in (REPO / "etwrv" / "scenarios").glob("*.toml"))
     assert {"fig3.toml", "fig4.toml"} <= set(shipped)
     for name in shipped:
         assert f"etwrv/scenarios/{name}" in names, f"scenario {name} is not in the wheel"
     for package in PROJECT_PACKAGES:
-        assert f"{package}/__init__.py" in names, f"package {package} is not in the wheel"
+        for init in sorted((REPO / package).rglob("__init__.py")):
+            relative = init.relative_to(REPO).as_posix()
+            assert relative in names, f"package {init.parent.relative_to(REPO)} is not in the wheel"
     scripts = dict(entry_points["console_scripts"]) if "console_scripts" in entry_points else {}
     assert set(CONSOLE_SCRIPTS) <= set(scripts), f"console scripts in the wheel: {scripts}"
 
@@ -117,22 +119,24 @@ def test_wheel_holds_the_dbc_scenarios_and_console_scripts(built_wheel: Path) ->
 def test_installed_wheel_is_used_and_finds_its_data(venv_bin: Path, tmp_path: Path) -> None:
     venv_root = venv_bin.parent.resolve()
     probe = (
-        "import json, etwrv, etwrv_can, firmware_py, plant_emulator\n"
+        "import importlib.resources, json, etwrv, etwrv_can, firmware_py, plant_emulator\n"
         "from etwrv_can.dbc import dbc_path, load_database\n"
         "from etwrv.scenario import load_scenario, shipped_scenarios\n"
         "db = load_database()\n"
         "print(json.dumps({'files': [m.__file__ for m in (etwrv, etwrv_can, firmware_py,"
         " plant_emulator)], 'dbc': str(dbc_path()), 'messages': len(db.messages),"
-        " 'scenarios': list(shipped_scenarios()), 'fig4': load_scenario('fig4').source}))\n"
+        " 'scenarios': list(shipped_scenarios()), 'fig4': load_scenario('fig4').name,"
+        " 'scenario_dir': str(importlib.resources.files('etwrv.scenarios'))}))\n"
     )
     result = _run([str(venv_bin / "python"), "-c", probe], cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     found = json.loads(result.stdout)
-    for path in [*found["files"], found["dbc"], found["fig4"]]:
+    for path in [*found["files"], found["dbc"], found["scenario_dir"]]:
         assert Path(path).resolve().is_relative_to(venv_root), f"{path} is not from the wheel"
         assert not Path(path).resolve().is_relative_to(REPO), f"{path} is from the checkout"
     assert found["messages"] > 0
     assert {"fig3", "fig4"} <= set(found["scenarios"])
+    assert found["fig4"] == "fig4"
 
 
 def test_console_scripts_start(venv_bin: Path, tmp_path: Path) -> None:
