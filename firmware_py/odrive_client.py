@@ -67,7 +67,10 @@ class OdriveClientConfig:
     gear_ratio: float = 1.0
     torque_constant_nm_per_a: float = 0.8
     current_limit_a: float = 62.5
-    velocity_limit_turns_s: float = 50.0
+    # In torque mode ODrive also clamps torque to vel_gain·(vel_limit − |vel|) (vel_gain 1/6
+    # N·m/(turn/s) by default): 400 turns/s keeps that clamp (66 N·m at rest) above the torque
+    # limit; a "sensible" 50 turns/s would silently cap the torque at 8.3 N·m.
+    velocity_limit_turns_s: float = 400.0
     heartbeat_timeout_s: float = 0.35  # 3.5 heartbeat periods at the 100 ms default
     step_timeout_s: float = 0.5  # per bring-up step before a retry
     retries: int = 3

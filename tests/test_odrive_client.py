@@ -29,7 +29,7 @@ def test_bring_up_sequence(rig: Rig) -> None:
     assert (rig.emu.control_mode, rig.emu.input_mode) == (ControlMode.TORQUE_CONTROL,
                                                           InputMode.PASSTHROUGH)
     assert rig.drives[0].current_limit_a == pytest.approx(62.5)
-    assert rig.drives[0].vel_limit_turns_s == pytest.approx(50.0)
+    assert rig.drives[0].vel_limit_turns_s == pytest.approx(400.0)
     # Mode and limits went out before the closed-loop request, torque 0 before it too.
     cmds = [m.arbitration_id & 0x1F for m in rig.drive_rx]
     i_state = cmds.index(0x07)
