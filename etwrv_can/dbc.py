@@ -2,8 +2,9 @@
 
 The file lives in ``dbc/`` at the top of the repository; an installed wheel carries it as the
 data package ``etwrv_can.data`` (not ``etwrv_can.dbc``: that name is this module, and in a wheel
-a package directory of the same name would shadow it). :func:`dbc_path` finds it through :mod:`importlib.resources` first
-and falls back to the checkout, so it works both installed and from a source tree.
+a package directory of the same name would shadow it). :func:`dbc_path` finds it through
+:mod:`importlib.resources` first and falls back to the checkout, so it works both installed and
+from a source tree.
 """
 
 from __future__ import annotations
