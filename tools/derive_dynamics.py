@@ -89,7 +89,7 @@ def derive() -> Derivation:
     qdot.update(spins)
 
     def sub(e: sp.Matrix) -> sp.Matrix:
-        return sp.simplify(e.subs(qdot))
+        return e.subs(qdot)
 
     bodies = [
         (M, cg, r_ch, sp.diag(Ixx, Iyy, Izz)),
@@ -115,7 +115,7 @@ def derive() -> Derivation:
         i_w = rot * inertia * rot.T
         # Everything is invariant under a rotation about the vertical: evaluate at yaw = 0.
         at0 = {yaw: 0}
-        kin.append(tuple(x.subs(at0) if isinstance(x, sp.Matrix) else x
+        kin.append(tuple(x.subs(at0) if isinstance(x, sp.MatrixBase) else x
                          for x in (mass, vel, omega, acc, alpha, i_w)))  # fmt: skip
 
     # Active forces and torques (world vectors) on each body.
@@ -144,6 +144,8 @@ def derive() -> Derivation:
         rows_f.append(sp.simplify(total + sum(-total.coeff(x) * x for x in ud)))
     mass_matrix = sp.Matrix(rows_m).applyfunc(sp.simplify)
     forcing = sp.Matrix(rows_f).applyfunc(sp.simplify)
+    if mass_matrix.has(yaw) or forcing.has(yaw) or mass_matrix.has(t) or forcing.has(t):
+        raise RuntimeError("derivation left the heading or time in the equations")
     return Derivation(mass_matrix, forcing, sym, (ths,), (vs, wps, wys))
 
 
