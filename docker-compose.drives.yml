@@ -71,17 +71,16 @@ services:
     volumes:
       - ${ETWRV_OUT:-./runs/drives}:/runs
       - ${ETWRV_CONFIG:-./config/controller.json}:/config/controller.json:ro
+    # Real-time set-up (SCHED_FIFO, mlockall): root in the container with these capabilities
+    # needs no rtprio/memlock ulimits; the controller prints what it could not get.
     cap_add: [SYS_NICE, IPC_LOCK]
-    ulimits:
-      rtprio: 99
-      memlock: -1
     stop_grace_period: 10s     # SIGTERM: torque 0, both axes IDLE, stats written
     depends_on:
       can0-check: {condition: service_completed_successfully}
     healthcheck:
       test: ["CMD", "python", "-c",
              "import can, sys; bus = can.Bus(can_filters=[{'can_id': 0x300, 'can_mask': 0x7FF}]); msg = bus.recv(2.0); bus.shutdown(); sys.exit(0 if msg is not None else 1)"]
-      interval: 2s
+      interval: 5s
       timeout: 10s
       retries: 5
       start_period: 15s

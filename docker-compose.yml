@@ -86,7 +86,7 @@ services:
     healthcheck:
       # ODrive heartbeat (command 0x01) of any node: the emulated drives are on the bus.
       test: ["CMD", "python", "-c", *bus-probe, "0x001", "0x01F"]
-      interval: 2s
+      interval: 5s
       timeout: 10s
       retries: 5
       start_period: 10s
@@ -98,12 +98,9 @@ services:
               "--config", "/runs/controller_config.json", "--exit-on-safe",
               "--stats-out", "/runs/controller_stats.json",
               "--trace-out", "/runs/controller_trace.csv"]
-    # Real-time set-up (SCHED_FIFO, mlockall) where the host permits it; the controller prints
-    # what it could not get.
+    # Real-time set-up (SCHED_FIFO, mlockall): root in the container with these capabilities
+    # needs no rtprio/memlock ulimits; the controller prints what it could not get.
     cap_add: [SYS_NICE, IPC_LOCK]
-    ulimits:
-      rtprio: 99
-      memlock: -1
     stop_grace_period: 10s
     depends_on:
       vcan: {condition: service_completed_successfully}
@@ -112,7 +109,7 @@ services:
     healthcheck:
       # CTRL_STATUS (0x300) at its rate: the controller is alive.
       test: ["CMD", "python", "-c", *bus-probe, "0x300", "0x7FF"]
-      interval: 2s
+      interval: 5s
       timeout: 10s
       retries: 5
       start_period: 10s

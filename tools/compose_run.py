@@ -57,9 +57,10 @@ def report(out: Path, mode: str, controller: str, control_rate_hz: float | None 
     from etwrv.busmetrics import bus_metrics
     from etwrv.metrics import compute_metrics
     from etwrv.runfiles import fault_names, join_traces
-    from etwrv.scenario import load_scenario
+    from etwrv.scenario import parse_scenario
 
-    scenario = load_scenario(out / "scenario.json")
+    scenario_file = out / "scenario.json"
+    scenario = parse_scenario(json.loads(scenario_file.read_text()), source=str(scenario_file))
     stats = json.loads((out / "controller_stats.json").read_text())
     emulator = json.loads((out / "emulator.json").read_text())
     ctrl_trace = out / "controller_trace.csv"
