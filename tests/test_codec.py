@@ -67,11 +67,12 @@ def test_decode_matches_cantools(name: str, data: st.DataObject) -> None:
     fc = CODEC.frame(msg.name)
     assert fc.decode(frame)
     expected = msg.decode(frame, decode_choices=False, scaling=True)
+    assert isinstance(expected, dict)
     for sig_name, want in expected.items():
         got = getattr(fc.values, sig_name)
         assert type(got) is type(want), sig_name
         if isinstance(want, float) and math.isnan(want):
-            assert math.isnan(got)
+            assert isinstance(got, float) and math.isnan(got)
         else:
             assert got == want, sig_name
 

@@ -54,7 +54,7 @@ def test_cantools_dump_works() -> None:
 def test_every_message_has_cycle_time_and_comment() -> None:
     for m in DB.messages:
         assert m.comment, m.name
-        assert "GenMsgCycleTime" in m.dbc.attributes, m.name
+        assert m.dbc is not None and "GenMsgCycleTime" in m.dbc.attributes, m.name
         for s in m.signals:
             assert s.comment, (m.name, s.name)
 
@@ -91,6 +91,7 @@ def test_drive_layouts_bit_compatible_with_official() -> None:
             elif ts.unit:
                 assert os_.unit == ts.unit, key
             if ts.choices:
+                assert os_.choices is not None, key
                 assert {int(k): str(v) for k, v in os_.choices.items()} == {
                     int(k): str(v) for k, v in ts.choices.items()}, key
     assert seen_mended == set(MENDED_LENGTHS)

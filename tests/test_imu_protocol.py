@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import tracemalloc
 import uuid
+from typing import Any
 
 import can
 import pytest
@@ -22,6 +23,12 @@ CODEC = Codec()
 G = 9.80665
 RATE_LSB = math.radians(0.005)
 ACC_LSB = 0.000127465 * G
+
+
+def _as_dict(decoded: object) -> dict[str, Any]:
+    """cantools' decode result as the dict it is for a plain message."""
+    assert isinstance(decoded, dict)
+    return decoded
 
 
 def sample(gx: float = 0.0, gy: float = 0.0, gz: float = 0.0, ax: float = 0.0, ay: float = 0.0,
@@ -82,11 +89,11 @@ def test_frames_carry_shared_counter_and_crc() -> None:
         msgs = p.frames(sample(gy=0.1))
         cnts = []
         for m, name in zip(msgs, ("IMU_TX1", "IMU_TX2", "IMU_TX3"), strict=True):
-            d = CODEC.database.get_message_by_name(name).decode(bytes(m.data))
+            d = _as_dict(CODEC.database.get_message_by_name(name).decode(bytes(m.data)))
             cnts.append(d["MSG_CNT"])
             assert d["CRC"] == crc8_sae_j1850(m.data)
         assert cnts == [k & 0xF] * 3
-    d3 = CODEC.database.get_message_by_name("IMU_TX3").decode(bytes(msgs[2].data))
+    d3 = _as_dict(CODEC.database.get_message_by_name("IMU_TX3").decode(bytes(msgs[2].data)))
     assert d3["PITCH_RATE"] == pytest.approx(math.degrees(0.1), abs=0.005)  # gyro_y -> TX3
     assert d3["AZ"] == pytest.approx(1.0, abs=0.0002)  # level at rest: +1 g
 
@@ -227,9 +234,9 @@ def test_over_the_virtual_bus() -> None:
             for m in p.tx.encode(sample(gz=0.01 * k)):
                 emu.send(m)
         emu.send(can.Message(arbitration_id=0x7F0, data=bytes(8), is_extended_id=False))
-        while (m := host.recv(timeout=0.0)) is not None:
-            assert m.arbitration_id != 0x7F0  # filtered out: not for the controller
-            p.rx.on_frame(m, 0.0)
+        while (got := host.recv(timeout=0.0)) is not None:
+            assert got.arbitration_id != 0x7F0  # filtered out: not for the controller
+            p.rx.on_frame(got, 0.0)
         assert p.rx.sample_seq == 10 and p.rx.errors_total == 0
         assert p.meas.gyro_z_rad_s == pytest.approx(0.09, abs=RATE_LSB)
     finally:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import can
 import cantools
@@ -29,6 +30,12 @@ def _ref() -> Database | None:
 
 
 REF = _ref()
+
+
+def _as_dict(decoded: object) -> dict[str, Any]:
+    """cantools' decode result as the dict it is for a plain message."""
+    assert isinstance(decoded, dict)
+    return decoded
 
 
 class Bench:
@@ -242,8 +249,8 @@ def test_periodic_frames_and_heartbeat_content() -> None:
     assert (hb.values.Axis_Error, hb.values.Axis_State, hb.values.Motor_Error_Flag) == (
         AxisError.ESTOP_REQUESTED, AxisState.IDLE, 1)
     if REF is not None:  # and the official DBC reads the same
-        d = REF.decode_message(3 << 5 | 1, bytes(b.last(Cmd.HEARTBEAT).data),
-                               decode_choices=False)
+        d = _as_dict(REF.decode_message(3 << 5 | 1, bytes(b.last(Cmd.HEARTBEAT).data),
+                                        decode_choices=False))
         assert (d["Axis_Error"], d["Axis_State"], d["Motor_Error_Flag"]) == (0x4000, 1, 1)
 
 

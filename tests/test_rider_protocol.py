@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import can
 import pytest
@@ -17,6 +18,12 @@ from firmware_py.status_tx import StatusTx
 from plant_emulator.rider_tx import RiderTx, TruthTx
 
 CODEC = Codec()
+
+
+def _as_dict(decoded: object) -> dict[str, Any]:
+    """cantools' decode result as the dict it is for a plain message."""
+    assert isinstance(decoded, dict)
+    return decoded
 
 
 def copy(msg: can.Message) -> can.Message:
@@ -53,7 +60,7 @@ def test_alive_counter_and_crc_on_the_wire() -> None:
     db = CODEC.database.get_message_by_name("RIDER_CMD")
     for k in range(20):
         m = p.tx.encode(1.0, 0.0, True)
-        d = db.decode(bytes(m.data))
+        d = _as_dict(db.decode(bytes(m.data)))
         assert d["ALIVE_CNT"] == k & 0xF and d["CRC"] == crc8_sae_j1850(m.data)
 
 
@@ -126,12 +133,12 @@ def test_status_frame() -> None:
     tx = StatusTx(CODEC)
     db = CODEC.database.get_message_by_name("CTRL_STATUS")
     m = tx.encode(5, FAULT_RIDER_LOST | FAULT_FALL, 4096 + 7, 300, 0.1234, -1.5)
-    d = db.decode(bytes(m.data), decode_choices=False)
+    d = _as_dict(db.decode(bytes(m.data), decode_choices=False))
     assert d["STATE"] == 5 and d["FAULT_CODE"] == FAULT_RIDER_LOST | FAULT_FALL
     assert d["CYCLE_CNT"] == 7 and d["OVERRUN_CNT"] == 255
     assert d["EST_PITCH"] == pytest.approx(0.123) and d["EST_SPEED"] == pytest.approx(-1.5)
     m = tx.encode(2, 0, 1, 0, math.nan, 1e9)
-    d = db.decode(bytes(m.data), decode_choices=False)
+    d = _as_dict(db.decode(bytes(m.data), decode_choices=False))
     assert d["EST_PITCH"] == 0.0 and d["EST_SPEED"] == pytest.approx(20.47)
     assert m.arbitration_id == 0x300
 
@@ -141,7 +148,7 @@ def test_truth_frame() -> None:
     db = CODEC.database.get_message_by_name("PLANT_TRUTH")
     for k in range(3):
         m = tx.encode(-0.05, 2.5, 12.3456)
-        d = db.decode(bytes(m.data))
+        d = _as_dict(db.decode(bytes(m.data)))
         assert d["SAMPLE_CNT"] == k
     assert d["TRUE_PITCH"] == pytest.approx(-0.05) and d["TRUE_SPEED"] == pytest.approx(2.5)
     assert d["TRUE_YAW"] == pytest.approx(12.3456)
