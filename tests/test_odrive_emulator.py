@@ -4,6 +4,7 @@ reboot, wrong-mode requests, RTR answers; commands encoded with the *official* O
 from __future__ import annotations
 
 import math
+import tracemalloc
 from pathlib import Path
 from typing import Any
 
@@ -300,3 +301,41 @@ def test_rig_bus_level_watchdog(interface: str) -> None:
         assert r.emu.axis_error == AxisError.WATCHDOG_TIMER_EXPIRED
     finally:
         r.close()
+
+
+def test_emulator_steady_state_allocates_nothing_of_ours() -> None:
+    sent: list[can.Message] = []
+    drive = DriveModel(DriveParams())
+    emu = OdriveAxisEmulator(CODEC, 0, drive, sent.append)
+    fc = CODEC.odrive("Set_Input_Torque", 0)
+    state = CODEC.odrive("Set_Axis_State", 0)
+    state.values.Axis_Requested_State = AxisState.CLOSED_LOOP_CONTROL
+    mode = CODEC.odrive("Set_Controller_Mode", 0)
+    mode.values.Control_Mode, mode.values.Input_Mode = 1, 1
+    emu.on_frame(mode.encode(), 0.0)
+    emu.on_frame(state.encode(), 0.0)
+    t = 0.0
+
+    def cycle(k: int) -> None:
+        nonlocal t
+        t += 0.002
+        fc.values.Input_Torque = 0.001 * (k % 100)
+        emu.on_frame(fc.encode(), t)
+        emu.poll(t)
+        emu.update(0.002)
+        emu.measure(0.0001 * (k % 100), 0.002)
+        sent.clear()
+
+    for k in range(500):
+        cycle(k)
+    tracemalloc.start()
+    s0 = tracemalloc.take_snapshot()
+    for k in range(3000):
+        cycle(k)
+    s1 = tracemalloc.take_snapshot()
+    tracemalloc.stop()
+    grown = sum(s.size_diff for s in s1.compare_to(s0, "filename")
+                if ("odrive_axis" in str(s.traceback) or "codec" in str(s.traceback))
+                and s.size_diff > 0)
+    assert grown < 1024
+    assert emu.state == AxisState.CLOSED_LOOP_CONTROL
