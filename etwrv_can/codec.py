@@ -11,8 +11,8 @@ masks, scale/offset pairs and ``struct.Struct`` objects. At run time a :class:`F
   False instead of raising.
 
 cantools is the judge of both directions (tests/test_codec.py). Limits: Intel byte order only,
-no multiplexing, floats byte-aligned (all that this DBC uses; anything else is refused at
-compile time with a clear error).
+no multiplexing, floats byte-aligned and unscaled (all that this DBC uses; anything else is
+refused at compile time with a clear error).
 
 Real-time safety: ``FrameCodec.encode``/``decode``/``in_range`` are allocation-free apart from
 the Python ints and floats they must produce; everything else happens in ``Codec.__init__``.
@@ -87,6 +87,8 @@ class Layout:
             if sig.is_float:
                 if sig.start % 8 or sig.length not in (32, 64):
                     raise ValueError(f"{msg.name}.{sig.name}: float must be byte-aligned 32/64")
+                if sig.scale != 1 or sig.offset != 0:
+                    raise ValueError(f"{msg.name}.{sig.name}: scaled floats are not supported")
                 st = struct.Struct("<f" if sig.length == 32 else "<d")
                 big = FLT_MAX if sig.length == 32 else 1.7976931348623157e308
                 lo = float(sig.minimum) if sig.minimum is not None else -big

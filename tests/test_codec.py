@@ -6,7 +6,7 @@ import math
 import tracemalloc
 
 import pytest
-from cantools.database.can import Signal
+from cantools.database.can import Database, Signal
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -168,3 +168,26 @@ def test_hot_path_allocates_nothing_of_ours() -> None:
                 if "etwrv_can" in str(s.traceback) and s.size_diff > 0)
     assert grown < 1024  # no per-frame growth (5000 frames would be >> 1 kB)
     assert (id(enc.message), id(enc.message.data)) == msg_ids
+
+
+_BAD_DBC = """VERSION ""
+BS_:
+BU_: A
+BO_ 1 M: 8 A
+ SG_ S : {layout} (1,0) [0|0] "" A
+{extra}
+"""
+
+
+@pytest.mark.parametrize(("layout", "extra", "match"), [
+    ("7|16@0+", "", "Intel"),
+    ("4|32@1+", "SIG_VALTYPE_ 1 S : 1;", "byte-aligned"),
+])
+def test_unsupported_layouts_refused_at_compile_time(layout: str, extra: str,
+                                                     match: str) -> None:
+    import cantools
+
+    db = cantools.database.load_string(_BAD_DBC.format(layout=layout, extra=extra), "dbc")
+    assert isinstance(db, Database)
+    with pytest.raises(ValueError, match=match):
+        Codec(db)
