@@ -28,6 +28,7 @@ from typing import Any
 import can
 
 from etwrv_can.codec import Codec
+from etwrv_can.link import DRIVE_TO_HOST
 from etwrv_can.odrive import AxisState, Cmd
 from plant_emulator.plant_sim import TRACE_COLUMNS, PlantSim
 from plant_emulator.scenario_io import PlantPlan
@@ -36,6 +37,7 @@ from plant_emulator.sensor_tx import SensorTx
 LOG = logging.getLogger(__name__)
 
 MODES = ("realtime", "lockstep")
+_DRIVE_TO_HOST = frozenset(int(c) for c in DRIVE_TO_HOST)
 HEARTBEAT_PERIOD_S = 0.1
 RIDER_PERIOD_S = 0.02
 TRUTH_PERIOD_S = 0.01
@@ -102,6 +104,10 @@ class EmulatorApp:
 
     def _on_frame(self, msg: can.Message) -> None:
         aid = msg.arbitration_id
+        if (aid & 0x1F) in _DRIVE_TO_HOST and not msg.is_remote_frame and len(msg.data) > 0:
+            # A drive's own heartbeat, estimates or answer (udp_multicast loops our own frames
+            # back): not a command, so it must not feed the watchdog.
+            return
         for i, axis in enumerate(self.sim.axes):
             if axis.on_frame(msg, self.sim_s):
                 self.last_frame_sim_s[i] = self.sim_s

@@ -119,10 +119,11 @@ class BusTests:
                     frame.decode(msg.data)  # raises if the bytes do not fit the DBC
                 counts[frame.name] = counts.get(frame.name, 0) + 1
                 imu_samples += msg.arbitration_id == 0x17C
-        # One Set_Input_Torque per axis per sensor sample, from release to the end.
+        # One Set_Input_Torque per axis per sensor sample from release to the end, plus the
+        # torque-0 frames of the bring-up (at most one per sample on the stand).
         run_cycles = run["metrics"]["cycles"]
         for name in ("Axis0_Set_Input_Torque", "Axis1_Set_Input_Torque"):
-            assert run_cycles <= counts[name] <= imu_samples, (name, counts[name])
+            assert run_cycles <= counts[name] <= imu_samples + 5, (name, counts[name])
         rates = run["metrics"]["bus"]["torque_frames_per_s_at_control_rate"]
         assert 450.0 <= rates["left"] <= 520.0 and 450.0 <= rates["right"] <= 520.0
 
@@ -153,9 +154,9 @@ class BusTests:
         while seen < cycles:
             assert time.monotonic() < end, "the controller never reached RUNNING"
             msg = monitor.recv(0.5)
-            if msg is not None and msg.arbitration_id == status.frame_id:
-                if status.decode(msg.data, decode_choices=False)["STATE"] == 2:
-                    seen += 1
+            if (msg is not None and msg.arbitration_id == status.frame_id
+                    and status.decode(msg.data, decode_choices=False)["STATE"] == 2):
+                seen += 1
 
     def _kill_emulator(self, tmp: Path, mode: str) -> None:
         ctrl, emu, monitor = self._pair(tmp, mode, ["--exit-on-safe"], [])
