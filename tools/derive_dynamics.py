@@ -104,7 +104,7 @@ def derive() -> Derivation:
 
     def finish(e: sp.Expr) -> sp.Expr:
         e = e.subs(to_sym).subs({v: vs, wp: wps, wy: wys}).subs(th, ths)
-        return sp.simplify(e)
+        return sp.expand(e)
 
     kin = []
     for mass, pos, rot, inertia in bodies:
@@ -113,8 +113,9 @@ def derive() -> Derivation:
         acc = sub(vel.diff(t))
         alpha = sub(omega.diff(t))
         i_w = rot * inertia * rot.T
-        # Everything is invariant under a rotation about the vertical: evaluate at yaw = 0.
-        at0 = {yaw: 0}
+        # Everything is invariant under a rotation about the vertical and, the wheels being
+        # axisymmetric, under their spin angles: evaluate at yaw = φ_L = φ_R = 0.
+        at0 = {yaw: 0, pl: 0, pr: 0}
         kin.append(tuple(x.subs(at0) if isinstance(x, sp.MatrixBase) else x
                          for x in (mass, vel, omega, acc, alpha, i_w)))  # fmt: skip
 
@@ -141,9 +142,19 @@ def derive() -> Derivation:
             total += (force - mass * acc).dot(pv) + (torque.subs(yaw, 0) - inertia_torque).dot(pw)
         total = sp.expand(finish(total))
         rows_m.append([-total.coeff(x) for x in ud])
-        rows_f.append(sp.simplify(total + sum(-total.coeff(x) * x for x in ud)))
-    mass_matrix = sp.Matrix(rows_m).applyfunc(sp.simplify)
-    forcing = sp.Matrix(rows_f).applyfunc(sp.simplify)
+        rows_f.append(sp.expand(total + sum(-total.coeff(x) * x for x in ud)))
+    # Reduce modulo sin² + cos² = 1 (polynomials in S = sin θ, C = cos θ), then tidy.
+    S, C = sp.symbols("S C", real=True)
+    trig = {sp.sin(ths): S, sp.cos(ths): C}
+    back = {S: sp.sin(ths), C: sp.cos(ths)}
+
+    def tidy(e: sp.Expr) -> sp.Expr:
+        poly = sp.expand(e.subs(trig))
+        _, rem = sp.reduced(poly, [C**2 + S**2 - 1], C, S)
+        return sp.factor_terms(sp.collect(sp.expand(rem), [S, C])).subs(back)
+
+    mass_matrix = sp.Matrix(rows_m).applyfunc(tidy)
+    forcing = sp.Matrix(rows_f).applyfunc(tidy)
     if mass_matrix.has(yaw) or forcing.has(yaw) or mass_matrix.has(t) or forcing.has(t):
         raise RuntimeError("derivation left the heading or time in the equations")
     return Derivation(mass_matrix, forcing, sym, (ths,), (vs, wps, wys))
