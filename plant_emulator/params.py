@@ -21,8 +21,10 @@ Meaning of the fields (SI units, names carry them):
   not zero the linearisation also has A24, A42, A44).
 - load_mass_kg, load_height_m: an extra point mass on the chassis axis (rider's load); height
   above the axle, None = at the chassis CG. It is merged into the chassis (mass, CG, inertias).
-- gear_ratio: motor turns per wheel turn (used by the encoders; the wheel inertia already
-  includes the rotor), gravity_m_s2.
+- gear_ratio: motor turns per wheel turn. The dynamics do not use it (wheel_inertia_kg_m2
+  already includes the rotor's reflected inertia, gear²·J_rotor); the drive and encoder model
+  take theirs from DriveParams.gear_ratio, which should be set to the same value.
+- gravity_m_s2.
 """
 
 from __future__ import annotations
