@@ -13,7 +13,7 @@ from etwrv.scenario import Scenario, load_scenario
 from firmware_py.control.config import CONTROLLERS
 
 MODES = ("inprocess", "lockstep", "realtime")
-DEFAULT_MODE = "inprocess"
+DEFAULT_MODE = "lockstep"
 
 
 def add_subparser(subparsers: Any) -> None:
