@@ -16,11 +16,13 @@ import scipy.linalg
 from plant_emulator.linearize import linearize
 from plant_emulator.params import VehicleParams
 
-# Weights: state deviations that "cost" one unit: 0.5 m·s of integrated speed error, 0.05 m/s,
-# 1.5° of pitch, 0.3 rad/s of pitch rate; 20 N·m of C_θ. Yaw: 0.02 rad, 0.5 rad/s; 20 N·m.
-POSTURE_Q = np.diag([1 / 0.5**2, 1 / 0.08**2, 1 / 0.026**2, 1 / 0.3**2])
+# Weights (Bryson: the deviation that costs one unit): 0.01 m of integrated speed error, 0.08 m/s,
+# 0.1 rad of pitch, 0.3 rad/s of pitch rate; 20 N·m of C_θ (chosen by a sweep on fig3, docs).
+# Yaw: 0.15 rad, 0.8 rad/s; 20 N·m
+# (keeps the peak yaw rate of fig4 inside the gyro range).
+POSTURE_Q = np.diag([1 / 0.01**2, 1 / 0.08**2, 1 / 0.1**2, 1 / 0.3**2])
 POSTURE_R = np.array([[1 / 20.0**2]])
-YAW_Q = np.diag([1 / 0.02**2, 1 / 0.5**2])
+YAW_Q = np.diag([1 / 0.15**2, 1 / 0.8**2])
 YAW_R = np.array([[1 / 20.0**2]])
 
 

@@ -30,20 +30,22 @@ class ControlConfig:
     torque_limit_nm: float = 50.0  # per wheel
     fall_limit_rad: float = math.radians(30.0)
     speed_cmd_limit_m_s: float = 3.0
-    accel_limit_m_s2: float = 0.5  # speed-reference shaping (all controllers)
+    accel_limit_m_s2: float = 0.45  # speed-reference shaping (all controllers)
+    hold_integral_while_ramping: int = 1  # 1: ∫v_e held while v* ramps (anti-windup), 0: never
     # Estimator.
     tilt_time_constant_s: float = 0.8  # complementary filter crossover
     accel_filter_time_constant_s: float = 0.03  # v̇ and ω̇_p used to correct the accelerometer
     yaw_gyro_weight: float = 0.5  # yaw rate = w·gyro + (1 − w)·odometry
+    gyro_saturation_rad_s: float = 2.79  # 160 °/s: at or beyond, the gyro is not trusted for yaw
     # Posture and speed sliding law (eqs 28, 30, 34; with the integral speed error, control.md).
     r1: float = 1.0
-    r2: float = 0.5
-    kp2: float = 1.8
-    speed_integral_gain: float = 0.5  # S2 = v_e + k_I·∫v_e
+    r2: float = 0.680
+    kp2: float = 2.991
+    speed_integral_gain: float = 1.258  # S2 = v_e + k_I·∫v_e
     speed_integral_limit_m: float = 2.0
-    k5_nm: float = 5.0
-    k6_nm_s_rad: float = 300.0
-    posture_boundary_layer: float = 0.05  # Φ of sat(S/Φ), rad/s
+    k5_nm: float = 2.0
+    k6_nm_s_rad: float = 1115.0
+    posture_boundary_layer: float = 0.1  # Φ of sat(S/Φ), rad/s
     # Yaw sliding law (eqs 11, 13).
     ky: float = 3.0
     k1_nm: float = 1.0
@@ -70,9 +72,11 @@ class ControlConfig:
     dilation_max: float = 5.0  # × 1/range
     posture_input_range: tuple[float, float, float, float] = (0.2, 1.0, 1.5, 1.5)
     yaw_input_range: tuple[float, float] = (1.0, 2.0)
-    # LQR baseline: C_θ = −K_p·[∫v_e, v_e, θ_p, ω_p], C_y = −K_y·[θ_y,e, ω_y].
-    lqr_posture_gains: tuple[float, float, float, float] = (-31.62, -129.2, -1097.0, -259.6)
-    lqr_yaw_gains: tuple[float, float] = (31.62, 11.14)
+    # LQR baseline: C_θ = −K_p·[∫v_e, v_e, θ_p, ω_p], C_y = −K_y·[θ_y,e, ω_y]. Defaults: etwrv
+    # lqr_design.lqr_gains() for the Table I vehicle + 20 kg, b = 0.03 (the runner recomputes them
+    # for each scenario's plant and passes them in).
+    lqr_posture_gains: tuple[float, float, float, float] = (-2000.0, -1806.33, -6703.44, -2428.54)
+    lqr_yaw_gains: tuple[float, float] = (133.33, 38.73)
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -88,7 +92,7 @@ class ControlConfig:
             "tilt_time_constant_s", "accel_filter_time_constant_s", "r1", "kp2",
             "posture_boundary_layer", "yaw_boundary_layer", "ky", "k6_nm_s_rad",
             "k2_nm_s_rad", "weight_bound_nm", "center_bound", "dilation_min", "dilation_max",
-            "accel_limit_m_s2", "speed_cmd_limit_m_s",
+            "accel_limit_m_s2", "speed_cmd_limit_m_s", "gyro_saturation_rad_s",
         )
         for name in positive:
             if getattr(self, name) <= 0.0:
@@ -102,6 +106,8 @@ class ControlConfig:
         for name in non_negative:
             if getattr(self, name) < 0.0:
                 raise ValueError(f"ControlConfig.{name}: must be >= 0, got {getattr(self, name)}")
+        if self.hold_integral_while_ramping not in (0, 1):
+            raise ValueError("ControlConfig.hold_integral_while_ramping: must be 0 or 1")
         if not 0.0 <= self.yaw_gyro_weight <= 1.0:
             raise ValueError("ControlConfig.yaw_gyro_weight: must be in [0, 1]")
         if not 1 <= self.n_nodes <= 64 or not isinstance(self.n_nodes, int):

@@ -13,7 +13,8 @@ speed) and ω̇_p (filtered derivative of the gyro), then the tilt is
 (crossover time constant tilt_time_constant_s).
 
 Speed: v = R·(ω_L,rel + ω_R,rel)/2 + R·ω_p. Yaw rate: a weighted blend of the gyro and the
-odometry R·(ω_L,rel − ω_R,rel)/D (the pitch rate cancels in the difference); yaw is its
+odometry R·(ω_L,rel − ω_R,rel)/D (the pitch rate cancels in the difference; odometry alone
+while the gyro reads at its range limit); yaw is its
 integral from release, yaw error = yaw − yaw_ref.
 """
 
@@ -92,5 +93,8 @@ class StateEstimator:
         yaw_gyro = m.gyro_x_rad_s * math.sin(th) - m.gyro_z_rad_s * math.cos(th)
         yaw_odo = r * (m.left_rel_rate_rad_s - m.right_rel_rate_rad_s) / c.track_width_m
         w = c.yaw_gyro_weight
+        sat = c.gyro_saturation_rad_s
+        if not (-sat < m.gyro_z_rad_s < sat and -sat < m.gyro_x_rad_s < sat):
+            w = 0.0  # a clipped gyro reading would drag the yaw estimate: odometry only
         self.yaw_rate_rad_s = w * yaw_gyro + (1.0 - w) * yaw_odo
         self.yaw_rad += self.yaw_rate_rad_s * dt_s

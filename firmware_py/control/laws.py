@@ -62,11 +62,13 @@ class PostureLaw:
         self.f_hat = 0.0
 
     def update(self, pitch_rad: float, pitch_rate_rad_s: float, speed_m_s: float,
-               speed_ref_m_s: float, dt_s: float, adapt: bool = True) -> float:
-        """C_θ [N·m] for one cycle; adapts the network and ĝ unless adapt is False."""
+               speed_ref_m_s: float, dt_s: float, adapt: bool = True,
+               integrate: bool = True) -> float:
+        """C_θ [N·m] for one cycle; adapts the network and ĝ unless adapt is False; the speed
+        integral holds while integrate is False (reference still ramping)."""
         c = self.cfg
         v_e = speed_m_s - speed_ref_m_s
-        z = self.speed_integral_m + v_e * dt_s
+        z = self.speed_integral_m + (v_e * dt_s if integrate else 0.0)
         lim = c.speed_integral_limit_m
         self.speed_integral_m = -lim if z < -lim else (lim if z > lim else z)
         s = c.r1 * (pitch_rate_rad_s + c.kp2 * pitch_rad) + c.r2 * (
@@ -144,12 +146,13 @@ class LqrPostureLaw:
         self.speed_integral_m = 0.0
 
     def update(self, pitch_rad: float, pitch_rate_rad_s: float, speed_m_s: float,
-               speed_ref_m_s: float, dt_s: float, adapt: bool = True) -> float:
-        """C_θ [N·m] for one cycle (adapt is ignored)."""
+               speed_ref_m_s: float, dt_s: float, adapt: bool = True,
+               integrate: bool = True) -> float:
+        """C_θ [N·m] for one cycle (adapt is ignored; integral held while not integrate)."""
         c = self.cfg
         k = c.lqr_posture_gains
         v_e = speed_m_s - speed_ref_m_s
-        z = self.speed_integral_m + v_e * dt_s
+        z = self.speed_integral_m + (v_e * dt_s if integrate else 0.0)
         lim = c.speed_integral_limit_m
         self.speed_integral_m = -lim if z < -lim else (lim if z > lim else z)
         return -(k[0] * self.speed_integral_m + k[1] * v_e + k[2] * pitch_rad

@@ -132,8 +132,10 @@ class ControlStep:
         delta = -step if delta < -step else (step if delta > step else delta)
         self.speed_ref_m_s += delta
         self.yaw_err_rad = est.yaw_rad - cmd.yaw_ref_rad
+        integrate = not (c.hold_integral_while_ramping and self.speed_ref_m_s != target)
         c_pitch = self.posture.update(
-            est.pitch_rad, est.pitch_rate_rad_s, est.speed_m_s, self.speed_ref_m_s, dt_s
+            est.pitch_rad, est.pitch_rate_rad_s, est.speed_m_s, self.speed_ref_m_s, dt_s,
+            integrate=integrate,
         )
         c_yaw = self.yaw.update(self.yaw_err_rad, est.yaw_rate_rad_s, dt_s)
         fault = FAULT_NONE
