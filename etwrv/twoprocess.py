@@ -127,6 +127,7 @@ def run_two_process(
         "--rate-hz", repr(rate), "--controller", controller,
         "--stats-out", str(out / "controller_stats.json"),
         "--trace-out", str(out / "controller_trace.csv"),
+        *(["--no-realtime"] if mode == "lockstep" else []),
         *controller_args,
     ]
     config_file = _controller_config(scenario, controller, out)

@@ -12,7 +12,7 @@ from pathlib import Path
 from can.typechecking import CanFilter
 
 from etwrv_can.link import CTRL_STATUS_ID, add_bus_arguments, emulator_filters, open_bus_from_args
-from plant_emulator.app import MODES, EmulatorApp, EmulatorConfig
+from plant_emulator.app import MODES, EmulatorApp, EmulatorConfig, apply_realtime_priority
 from plant_emulator.scenario_io import PlanError, load_plan
 
 LOG = logging.getLogger("plant_emulator")
@@ -39,6 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tail-s", type=float, default=0.0,
                    help="keep running this long after the scenario's end")
     p.add_argument("--no-truth", action="store_true", help="do not send PLANT_TRUTH frames")
+    p.add_argument("--no-realtime", action="store_true",
+                   help="realtime mode without SCHED_FIFO (lockstep never asks for it)")
     p.add_argument("-v", "--verbose", action="store_true")
     return p
 
@@ -68,6 +70,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"etwrv-emulator: error: cannot open the bus: {exc}", file=sys.stderr)
         return 2
     app = EmulatorApp(bus, plan, config)
+    if config.mode == "realtime" and not args.no_realtime:
+        apply_realtime_priority()
 
     def _stop(signum: int, _frame: object) -> None:
         app.end_reason = f"signal {signum}"

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -63,6 +64,17 @@ class EmulatorConfig:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
         if self.nodes[0] == self.nodes[1]:
             raise ValueError("the two node IDs must differ")
+
+
+def apply_realtime_priority(priority: int = 50) -> str:
+    """SCHED_FIFO for the real-time mode where permitted; returns what was not permitted."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        LOG.info("real-time set-up: SCHED_FIFO not permitted (%s)", exc)
+        return f"SCHED_FIFO ({exc})"
+    LOG.info("real-time set-up: SCHED_FIFO %d granted", priority)
+    return ""
 
 
 class EmulatorApp:
@@ -208,19 +220,23 @@ class EmulatorApp:
     def run_realtime(self) -> None:
         """Physics on its own clock, torque applied as it arrives."""
         recv = self.bus.recv
+        clock = time.monotonic
         period = self.dt_s
-        next_deadline = time.monotonic()
+        next_deadline = clock()
         while not self._done():
-            mono = time.monotonic()
+            mono = clock()
             self._publish()
             next_deadline += period
-            now = time.monotonic()
-            while now < next_deadline:
-                msg = recv(next_deadline - now)
+            # Receive until the deadline; when late, still take what is already queued, so that
+            # catch-up steps see the commands that arrived meanwhile (and feed the watchdog).
+            while True:
+                remaining = next_deadline - clock()
+                msg = recv(remaining if remaining > 0.0 else 0.0)
                 if msg is not None:
                     self._on_frame(msg)
-                now = time.monotonic()
-            if now - next_deadline > period:
+                elif clock() >= next_deadline:
+                    break
+            if clock() - next_deadline > period:
                 self.late_steps += 1
             self._finish_sample(mono)
 

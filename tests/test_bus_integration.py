@@ -147,7 +147,8 @@ class BusTests:
         monitor = open_bus(channel=cfg.get("channel"), interface=cfg["interface"],
                            **{k: v for k, v in cfg.items() if k not in ("interface", "channel")})
         trigger = "sync" if mode == "lockstep" else "timer"
-        ctrl = self.start(["firmware_py", *args, "--trigger", trigger, "--no-realtime",
+        rt = ["--no-realtime"] if mode == "lockstep" else []
+        ctrl = self.start(["firmware_py", *args, "--trigger", trigger, *rt,
                            "--stats-out", str(tmp / "stats.json"), *ctrl_extra],
                           tmp / "controller.log")
         time.sleep(0.3)
