@@ -98,3 +98,74 @@ def test_parameters_stay_bounded_over_ten_minutes_with_noise(controller: str) ->
     assert step.posture.net.within_bounds() and step.yaw.net.within_bounds()
     assert 0.0 <= step.posture.g_hat <= cfg.g_bound_nm
     assert 0.0 <= step.yaw.g_hat <= cfg.g_bound_nm
+
+
+def _zero_dynamics_poles(r1: float, r2: float, kp2: float) -> list[complex]:
+    """Poles of the (θ_p, ω_p) dynamics on S = 0 under the exact equivalent control, from the
+    linearisation (v eliminated with S = 0, v* = 0): ω̇ = a·θ + b·ω with
+    a = [r2·(A43·B2 − A23·B4) + r1·B4·A22·kp2]/Δ, b = −B4·r1·(kp2 − A22)/Δ."""
+    import cmath
+
+    delta = r1 * B4 + r2 * B2
+    a = (r2 * (A43 * B2 - A23 * B4) + r1 * B4 * A22 * kp2) / delta
+    b = -B4 * r1 * (kp2 - A22) / delta
+    disc = cmath.sqrt(b * b + 4 * a)
+    return [(b + disc) / 2, (b - disc) / 2]
+
+
+def _simulate_equivalent_control(r1: float, r2: float, kp2: float, t_s: float) -> float:
+    """Linear plant from θ_p = 1°, exact equivalent control C_θ = f (eq 32 without the switching
+    term) plus K6·S; returns max |θ_p| [rad] over t_s."""
+    th, w, v = 0.01745, 0.0, 0.0
+    delta = r1 * B4 + r2 * B2
+    dt = 1e-4
+    peak = abs(th)
+    for _ in range(int(t_s / dt)):
+        s = r1 * (w + kp2 * th) + r2 * v
+        f = -((r2 * A23 + r1 * A43) * th + r1 * kp2 * w + r2 * (A22 * v)) / delta
+        c = f + 10.0 * s
+        dv = A22 * v + A23 * th + B2 * c
+        dw = A42 * v + A43 * th + B4 * c
+        v += dt * dv
+        th += dt * w
+        w += dt * dw
+        peak = max(peak, abs(th))
+        if peak > 1.0:
+            break
+    return peak
+
+
+def test_paper_surface_has_unstable_zero_dynamics() -> None:
+    """The trap: r1 = 0.01, r2 = −15 gives a positive pitch stiffness on S = 0 (a real pole near
+    +2.7/s), and the vehicle falls even with the exact equivalent control; 0 < r2/r1 < −B4/B2
+    (= 0.886 here) is stable, and so is this project's design r2/r1 = 0.68."""
+    paper = _zero_dynamics_poles(0.01, -15.0, 5.0)
+    assert max(p.real for p in paper) > 2.0
+    assert _simulate_equivalent_control(0.01, -15.0, 5.0, 2.0) > 0.5  # fallen (> 30°)
+    bound = -B4 / B2
+    assert bound == pytest.approx(0.886, abs=0.01)
+    for ratio in (0.1, 0.5, 0.68, 0.85):
+        assert max(p.real for p in _zero_dynamics_poles(1.0, ratio, 2.991)) < 0.0
+        assert _simulate_equivalent_control(1.0, ratio, 2.991, 5.0) < 0.05
+    for ratio in (-0.5, 0.95):
+        assert max(p.real for p in _zero_dynamics_poles(1.0, ratio, 2.991)) > 0.0
+
+
+def test_posture_law_adapts_along_phi_for_positive_surface() -> None:
+    """PostureLaw uses −sgn(Δ)·S = +S (Δ < 0): a positive surface raises Σ W·φ and C_θ."""
+    from firmware_py.control.laws import PostureLaw, YawLaw
+
+    cfg = ControlConfig()
+    law = PostureLaw(cfg, "mexican_hat")
+    before = law.update(0.05, 0.2, 0.0, 0.0, 0.002)  # S > 0
+    assert law.surface > cfg.adapt_dead_zone * cfg.posture_boundary_layer
+    f_before = law.f_hat
+    for _ in range(200):
+        law.update(0.05, 0.2, 0.0, 0.0, 0.002)
+    assert law.f_hat > f_before and law.g_hat > 0.0
+    assert law.update(0.05, 0.2, 0.0, 0.0, 0.002, adapt=False) > before
+    yaw = YawLaw(cfg, "mexican_hat")
+    first = yaw.update(0.3, 0.0, 0.002)  # s_y > 0 → C_y < 0, and it grows in magnitude
+    for _ in range(200):
+        last = yaw.update(0.3, 0.0, 0.002)
+    assert first < 0.0 and last < first
