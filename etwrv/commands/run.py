@@ -24,6 +24,8 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--controller", choices=CONTROLLERS, default="fwnn")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/NAME)")
     p.add_argument("--json", action="store_true", help="last stdout line = metrics JSON")
+    p.add_argument("--force", action="store_true",
+                   help="run even if the bus load exceeds 80 %% (etwrv.bench_busload)")
     p.set_defaults(func=main)
 
 
@@ -67,6 +69,10 @@ def run_to_dir(scenario: Scenario, mode: str, controller: str, out_dir: Path) ->
 def main(args: argparse.Namespace) -> int:
     """Entry point of `etwrv run`."""
     scenario = load_scenario(args.scenario)
+    if args.mode != "inprocess":  # bus-load guard (refuses > 80 % unless --force)
+        from etwrv.bench_busload import check_bus_load
+
+        check_bus_load(scenario.control_rate_hz, force=args.force)
     out_dir = args.out if args.out is not None else Path("runs") / scenario.name
     metrics = run_to_dir(scenario, args.mode, args.controller, out_dir)
     wall = metrics.pop("_wall_time_s", None)

@@ -1,0 +1,196 @@
+"""Allocation and numpy-use probes for the hot paths (used by tests/test_allocation.py and bench).
+
+``net_blocks(fn, n)``: runs ``fn()`` n times under tracemalloc (after a warm-up) and returns the
+net number of memory blocks still allocated afterwards whose allocating frame lies in the
+project's packages (firmware_py, etwrv_can, etwrv, plant_emulator). A hot path that keeps
+creating objects of ours (a list, a dict, a message per call) leaves at least one block per
+call, n in all; an allocation-free one leaves 0 up to ``STATE_NOISE_BLOCKS`` (a constant: see
+there). Temporary ints and floats are freed within the call and cancel out.
+``process_blocks(fn, n)`` is the same count for the whole interpreter without tracing (cheap
+enough for 10^5 calls of the slow fixed-point backend).
+
+``numpy_use(fn, n, roots)`` proves that no numpy array is created per call, in three parts:
+(1) a profile hook over n calls sees no Python frame executed in numpy's package and no C
+function of a numpy module called; (2) no executed code object of ours names a global that is
+the numpy module (so no ``np.something`` can run, ufuncs included, which the profiler would not
+see); (3) no numpy object (ndarray or numpy scalar) is reachable from ``roots`` (the step,
+its inputs and outputs), so no operator can produce an array either. It returns the number of
+numpy calls and frames seen divided by n (0.0 when clean) and the offending names.
+"""
+
+from __future__ import annotations
+
+import gc
+import sys
+import tracemalloc
+import types
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+PROJECT_PACKAGES = ("firmware_py", "etwrv_can", "etwrv", "plant_emulator")
+_NUMPY_DIR = str(Path(np.__file__).resolve().parent)
+
+
+def project_filters() -> list[tracemalloc.Filter]:
+    """tracemalloc filters selecting allocations made by the project's own files."""
+    return [tracemalloc.Filter(True, str(ROOT / pkg / "*")) for pkg in PROJECT_PACKAGES]
+
+
+# How far the net block count of an allocation-free hot path can stray from 0 over any number
+# of calls: CPython keeps freed floats on a free list (still "allocated" to tracemalloc, under
+# the line that first made them), and a state value that is a cached small int or a code
+# constant needs no block while a computed one does. Both depend on the values held at the
+# snapshots, not on how many calls ran: at most one block per numeric state value
+# (noise_bound(roots)) plus this headroom. A hot path that keeps one object per call instead
+# leaves n blocks; the tests use n = 10^4 ... 10^5.
+STATE_NOISE_BLOCKS = 32
+
+
+def noise_bound(roots: Iterable[Any]) -> int:
+    """STATE_NOISE_BLOCKS + the number of int/float values reachable from roots."""
+    return STATE_NOISE_BLOCKS + _walk(roots)[1]
+
+
+def process_blocks(fn: Callable[[], Any], n: int, warmup: int = 1000) -> int:
+    """Net change of the interpreter's allocated blocks (sys.getallocatedblocks) over n calls:
+    cheap (no tracing), whole process, same noise bound as net_blocks."""
+    for _ in range(warmup):
+        fn()
+    _flush_free_lists()
+    before = sys.getallocatedblocks()
+    for _ in range(n):
+        fn()
+    _flush_free_lists()
+    return sys.getallocatedblocks() - before
+
+
+_FLUSH = 256  # more than CPython's float free list holds (100)
+
+
+def _flush_free_lists() -> None:
+    """Push the float free list's entries out of the project's attribution.
+
+    A freed float goes to a free list and stays "allocated" for tracemalloc under the line
+    that first created it, so which floats of ours sit there at snapshot time is noise of up to
+    100 blocks. Creating more floats than the list holds here (the fresh ones are attributed
+    to this file, which the filters exclude) and freeing them newest first refills the list
+    with floats of this file and returns the reused ones to the allocator.
+    """
+    junk = [float(i) + 0.5 for i in range(_FLUSH)]
+    del junk
+    gc.collect()
+
+
+def net_blocks(fn: Callable[[], Any], n: int, warmup: int = 1000,
+               reset: Callable[[], Any] | None = None) -> int:
+    """Net blocks allocated by project code over n calls of fn (0 for an allocation-free fn).
+
+    Tracing starts before the warm-up, so every state value the warm-up replaces is traced in
+    both snapshots. With ``reset`` (back to the initial state, the input stream rewound) the
+    second snapshot is taken after reset + the same warm-up, so both snapshots see the same
+    state values: whether a value is a cached small int or a constant then cannot differ, and
+    anything left over was left by the n measured calls, up to STATE_NOISE_BLOCKS."""
+    was_tracing = tracemalloc.is_tracing()
+    if not was_tracing:
+        tracemalloc.start(1)
+    try:
+        if reset is not None:
+            reset()
+        for _ in range(warmup):
+            fn()
+        filters = project_filters()
+        _flush_free_lists()
+        before = tracemalloc.take_snapshot().filter_traces(filters)
+        for _ in range(n):
+            fn()
+        if reset is not None:
+            reset()
+            for _ in range(warmup):
+                fn()
+        _flush_free_lists()
+        after = tracemalloc.take_snapshot().filter_traces(filters)
+    finally:
+        if not was_tracing:
+            tracemalloc.stop()
+    return sum(stat.count_diff for stat in after.compare_to(before, "lineno"))
+
+
+def _numpy_globals(frame: types.FrameType) -> list[str]:
+    g = frame.f_globals
+    bad = []
+    for name in frame.f_code.co_names:
+        value = g.get(name)
+        if isinstance(value, types.ModuleType) and value.__name__.split(".")[0] == "numpy":
+            bad.append(f"{frame.f_code.co_filename}:{frame.f_code.co_name} uses {name}")
+    return bad
+
+
+def _walk(roots: Iterable[Any], limit: int = 100000) -> tuple[list[str], int]:
+    """(paths of numpy objects, count of int/float values) reachable from roots."""
+    seen: set[int] = set()
+    stack = [(r, type(r).__name__) for r in roots]
+    found: list[str] = []
+    numbers = 0
+    while stack and len(seen) < limit:
+        obj, path = stack.pop()
+        if isinstance(obj, int | float):
+            numbers += 1
+            continue
+        if id(obj) in seen or isinstance(obj, type | types.ModuleType | types.FunctionType):
+            continue
+        seen.add(id(obj))
+        if isinstance(obj, np.ndarray | np.generic):
+            found.append(path)
+            continue
+        if isinstance(obj, list | tuple | set | frozenset):
+            stack.extend((v, f"{path}[]") for v in obj)
+        elif isinstance(obj, dict):
+            stack.extend((v, f"{path}.{k}") for k, v in obj.items())
+        else:
+            d = getattr(obj, "__dict__", None)
+            if isinstance(d, dict):
+                stack.extend((v, f"{path}.{k}") for k, v in d.items())
+            for cls in type(obj).__mro__:
+                for slot in getattr(cls, "__slots__", ()):
+                    if isinstance(slot, str) and hasattr(obj, slot):
+                        stack.append((getattr(obj, slot), f"{path}.{slot}"))
+    return found, numbers
+
+
+def _reachable_numpy(roots: Iterable[Any]) -> list[str]:
+    return _walk(roots)[0]
+
+
+def numpy_use(fn: Callable[[], Any], n: int, roots: Iterable[Any]) -> tuple[float, list[str]]:
+    """(numpy calls per call of fn, offending names); (0.0, []) when fn cannot touch numpy."""
+    hits: list[str] = []
+    checked: set[Any] = set()
+
+    def hook(frame: types.FrameType, event: str, arg: Any) -> None:
+        if event == "call":
+            code = frame.f_code
+            if code.co_filename.startswith(_NUMPY_DIR):
+                hits.append(f"numpy frame {code.co_name}")
+            elif code not in checked:
+                checked.add(code)
+                hits.extend(_numpy_globals(frame))
+        elif event == "c_call":
+            module = getattr(arg, "__module__", None) or ""
+            owner = getattr(arg, "__self__", None)
+            if module.split(".")[0] == "numpy" or isinstance(owner, np.ndarray | np.generic):
+                hits.append(f"numpy C call {getattr(arg, '__name__', arg)!r}")
+
+    roots = list(roots)
+    hits.extend(f"numpy object reachable: {p}" for p in _reachable_numpy(roots))
+    sys.setprofile(hook)
+    try:
+        for _ in range(n):
+            fn()
+    finally:
+        sys.setprofile(None)
+    hits.extend(f"numpy object reachable after: {p}" for p in _reachable_numpy(roots))
+    return len(hits) / n, sorted(set(hits))[:20]
