@@ -167,19 +167,21 @@ class FixedStepLoop:
         return self._stop
 
     def _drain_until(self, deadline_s: float) -> None:
-        """Hand every frame received before ``deadline_s`` to ``on_frame`` (blocking in recv)."""
+        """Hand every frame received before ``deadline_s`` to ``on_frame`` (blocking in recv).
+
+        When the deadline has already passed (a late wake-up), the frames already queued are
+        still taken (``recv(0)``) so that the cycle uses the newest sample.
+        """
         clock = self._clock
         recv = self._recv
         on_frame = self._on_frame
-        now = clock()
         while not self._stop:
-            remaining = deadline_s - now
-            if remaining <= 0.0:
-                return
-            frame = recv(remaining)
-            now = clock()
+            remaining = deadline_s - clock()
+            frame = recv(remaining if remaining > 0.0 else 0.0)
             if frame is not None:
-                on_frame(frame, now)
+                on_frame(frame, clock())
+            elif clock() >= deadline_s:
+                return
 
     def _run_timer(self) -> None:
         clock = self._clock
@@ -209,8 +211,10 @@ class FixedStepLoop:
                 if done - self._last_overrun_log_s >= self._overrun_log_interval_s:
                     self._last_overrun_log_s = done
                     LOG.warning(
-                        "overrun: cycle %d took %.2f ms (period %.2f ms); %d missed so far",
+                        "overrun: cycle %d woke %.2f ms late and took %.2f ms (period %.2f ms);"
+                        " %d cycles missed so far",
                         stats.cycles - 1,
+                        lateness * 1e3,
                         (done - wake) * 1e3,
                         period * 1e3,
                         stats.missed_cycles,

@@ -42,6 +42,7 @@ _DRIVE_TO_HOST = frozenset(int(c) for c in DRIVE_TO_HOST)
 HEARTBEAT_PERIOD_S = 0.1
 RIDER_PERIOD_S = 0.02
 TRUTH_PERIOD_S = 0.01
+MAX_CATCH_UP_S = 0.02  # real time: a stall longer than this pauses the plant
 
 
 @dataclass(frozen=True)
@@ -66,8 +67,11 @@ class EmulatorConfig:
             raise ValueError("the two node IDs must differ")
 
 
-def apply_realtime_priority(priority: int = 50) -> str:
-    """SCHED_FIFO for the real-time mode where permitted; returns what was not permitted."""
+def apply_realtime_priority(priority: int = 40) -> str:
+    """SCHED_FIFO for the real-time mode where permitted; returns what was not permitted.
+
+    One step below the controller's 50, so that on a busy machine the controller runs first.
+    """
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except (OSError, AttributeError) as exc:
@@ -102,6 +106,7 @@ class EmulatorApp:
         self.release_sim_s: float | None = None
         self.release_mono_s: float | None = None
         self.late_steps = 0
+        self.stalls = 0
         self.lockstep_timeouts = 0
         self.tx_errors = 0
         self.end_reason = ""
@@ -236,8 +241,14 @@ class EmulatorApp:
                     self._on_frame(msg)
                 elif clock() >= next_deadline:
                     break
-            if clock() - next_deadline > period:
+            behind = clock() - next_deadline
+            if behind > period:
                 self.late_steps += 1
+                if behind > MAX_CATCH_UP_S:
+                    # A long stall: the plant pauses with the emulator (as in lockstep) instead
+                    # of integrating the lost time back to back.
+                    next_deadline = clock()
+                    self.stalls += 1
             self._finish_sample(mono)
 
     def run(self) -> int:
@@ -281,6 +292,7 @@ class EmulatorApp:
             "axis_error": [int(a.axis_error) for a in sim.axes],
             "watchdog_timeout_s": self.config.watchdog_timeout_s,
             "late_steps": self.late_steps,
+            "stalls": self.stalls,
             "lockstep_timeouts": self.lockstep_timeouts,
             "tx_errors": self.tx_errors + self.tx.tx_errors,
         }

@@ -44,11 +44,6 @@ FLOOR = {"max_abs_pitch_deg": 0.05, "speed_settle_s_max": 0.05, "speed_rms_err_m
          "yaw_settle_s": 0.05, "max_abs_torque_nm": 0.5}
 
 
-REALTIME_XFAIL = pytest.mark.xfail(
-    strict=False,
-    reason="real time on the shared, loaded 2-core box: stalls of ~70 ms were measured, longer "
-    "than the drive watchdog (0.1 s budget) and the sensor timeout; passes on an idle machine",
-)
 # Real time on a shared 2-core box without RT priority for the emulator: a sample can be late by
 # tens of ms, so the real-time tests widen the sensor timeout (default 3 cycles) to 25 cycles.
 RT_TIMEOUT_CYCLES = 25
@@ -235,7 +230,6 @@ class TestUdpMulticast(BusTests):
         return embedded_bus_config()
 
     @pytest.mark.slow
-    @REALTIME_XFAIL
     def test_realtime_run_of_10_s_stays_balanced(self, tmp_path: Path) -> None:
         scenario = load_scenario("fig3")
         import dataclasses
@@ -249,14 +243,12 @@ class TestUdpMulticast(BusTests):
         assert m["max_abs_pitch_deg"] < 30.0
 
     @pytest.mark.slow
-    @REALTIME_XFAIL
     def test_killing_the_emulator_gives_safe_within_3_cycles_realtime(
         self, tmp_path: Path
     ) -> None:
         self._kill_emulator(tmp_path, "realtime")
 
     @pytest.mark.slow
-    @REALTIME_XFAIL
     def test_killing_the_controller_gives_idle_within_the_watchdog_realtime(
         self, tmp_path: Path
     ) -> None:
