@@ -3,7 +3,7 @@
 Targets (issue 4): balanced; max |pitch| ≤ 10°; speed settle ≤ 3.0 s; speed RMS error ≤ 0.03 m/s;
 yaw settle ≤ 2.0 s; |torque| ≤ 50 N·m; FWNN no worse than FBFN. Where a controller does not
 reach a target, the test asserts what it does reach and docs/control.md says so with the figure:
-fig3's max pitch (≈ 11.5°, the f2 = f4 = 0.5 disturbance alone needs a 7.6° static lean) and the
+fig3's max pitch (≈ 10.8°: the f2 = f4 = 0.5 disturbance alone needs a 7.6° static lean) and the
 FWNN-vs-FBFN yaw comparison (FBFN settles faster).
 """
 
@@ -46,7 +46,7 @@ def test_fwnn_fig3(case: str) -> None:
     assert m["speed_settle_s_max"] <= 3.0
     assert m["speed_rms_err_m_s"] <= 0.03
     assert m["yaw_settle_s"] <= 2.0
-    assert m["max_abs_pitch_deg"] <= 12.0  # target 10° missed: see the module docstring
+    assert m["max_abs_pitch_deg"] <= 11.2  # target 10° missed: see the module docstring
 
 
 @pytest.mark.parametrize("case", list(CASES))

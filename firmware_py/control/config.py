@@ -32,6 +32,7 @@ class ControlConfig:
     speed_cmd_limit_m_s: float = 3.0
     accel_limit_m_s2: float = 0.45  # speed-reference shaping (all controllers)
     hold_integral_while_ramping: int = 1  # 1: ∫v_e held while v* ramps (anti-windup), 0: never
+    ramp_integral_threshold_m_s: float = 0.4  # ... unless |v − v*| exceeds this
     # Estimator.
     tilt_time_constant_s: float = 0.8  # complementary filter crossover
     accel_filter_time_constant_s: float = 0.03  # v̇ and ω̇_p used to correct the accelerometer
@@ -101,7 +102,7 @@ class ControlConfig:
             "r2", "speed_integral_gain", "speed_integral_limit_m", "k5_nm", "k1_nm",
             "posture_rate_w", "posture_rate_c", "posture_rate_omega", "posture_rate_g",
             "yaw_rate_w", "yaw_rate_c", "yaw_rate_omega", "yaw_rate_g", "g_bound_nm",
-            "init_center_spread", "adapt_dead_zone",
+            "init_center_spread", "adapt_dead_zone", "ramp_integral_threshold_m_s",
         )
         for name in non_negative:
             if getattr(self, name) < 0.0:

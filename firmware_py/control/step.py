@@ -7,7 +7,9 @@ safe: no allocation, no I/O, no clock. Order of one cycle:
 1. any non-finite input (or dt ≤ 0) → torque 0, FAULT_NONFINITE_INPUT, no state change;
 2. estimator update (docs/control.md); |θ̂_p| beyond the fall limit → torque 0, FAULT_FALL
    (latched until reset(): a fallen vehicle must not spin its wheels);
-3. speed-reference shaping: v* follows the rider command at ≤ accel_limit_m_s2;
+3. speed-reference shaping: v* follows the rider command at ≤ accel_limit_m_s2; while v* ramps
+   the speed-error integral is held (anti-windup) unless |v − v*| > ramp_integral_threshold_m_s
+   (an unlearned disturbance must still be integrated away during a ramp);
 4. posture law → C_θ, yaw law → C_y;
 5. mixer (eq 5) with balance priority: C_θ limited to ±2·T_max, C_y to the headroom left,
    C_L = (C_θ + C_y)/2, C_R = (C_θ − C_y)/2, so |C_L|, |C_R| ≤ T_max; FAULT_SATURATED when a
@@ -132,7 +134,9 @@ class ControlStep:
         delta = -step if delta < -step else (step if delta > step else delta)
         self.speed_ref_m_s += delta
         self.yaw_err_rad = est.yaw_rad - cmd.yaw_ref_rad
-        integrate = not (c.hold_integral_while_ramping and self.speed_ref_m_s != target)
+        ramping = self.speed_ref_m_s != target
+        far = abs(est.speed_m_s - self.speed_ref_m_s) > c.ramp_integral_threshold_m_s
+        integrate = not (c.hold_integral_while_ramping and ramping and not far)
         c_pitch = self.posture.update(
             est.pitch_rad, est.pitch_rate_rad_s, est.speed_m_s, self.speed_ref_m_s, dt_s,
             integrate=integrate,
