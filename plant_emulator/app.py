@@ -208,8 +208,8 @@ class EmulatorApp:
         cfg = self.config
         missed_in_a_row = 0
         while not self._done():
+            mono = time.monotonic()  # before publishing: the controller's cycle comes after it
             self._publish()
-            mono = time.monotonic()
             if self.sim.released:
                 timeout = cfg.lockstep_timeout_s if missed_in_a_row < 3 else cfg.stand_step_s
                 if self._wait_torques(timeout):

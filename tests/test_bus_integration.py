@@ -230,6 +230,20 @@ class TestUdpMulticast(BusTests):
         return embedded_bus_config()
 
     @pytest.mark.slow
+    def test_lockstep_is_deterministic(self, tmp_path_factory: pytest.TempPathFactory) -> None:
+        from etwrv.trace import Trace
+
+        tmp = tmp_path_factory.mktemp("bus")
+        first = self.run_pair("fig4", "lockstep", tmp)["out"]
+        again = run_two_process(load_scenario("fig4"), mode="lockstep", out_dir=tmp / "again",
+                                bus_config=self.bus_config(), progress=False, write_plot=False)
+        assert again["balanced"] is True
+        a = Trace.read_csv(first / "trace.csv").data
+        b = Trace.read_csv(tmp / "again" / "trace.csv").data
+        assert a.shape == b.shape
+        assert (a == b).all()  # bit for bit: plant, torques and the joined estimates
+
+    @pytest.mark.slow
     def test_realtime_run_of_10_s_stays_balanced(self, tmp_path: Path) -> None:
         scenario = load_scenario("fig3")
         import dataclasses

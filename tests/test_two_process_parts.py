@@ -1,0 +1,167 @@
+"""The pieces of the two-process run, without subprocesses: frames, scenario document, traces,
+bus metrics, and the orchestrator's clear errors."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from etwrv.busmetrics import bus_metrics, frame_bits_worst_case
+from etwrv.runfiles import fault_names, join_traces, scenario_document
+from etwrv.scenario import load_scenario
+from etwrv.trace import COLUMNS
+from etwrv.twoprocess import TwoProcessError, run_two_process
+from etwrv_can.codec import Codec
+from firmware_py.sensor_rx import ImuRx, RiderRx
+from firmware_py.signals import FAULT_FALL, FAULT_SATURATED, Commands, Measurements
+from plant_emulator.imu import ImuModel
+from plant_emulator.plant_sim import TRACE_COLUMNS
+from plant_emulator.scenario_io import PlanError, load_plan, plan_from_document
+from plant_emulator.sensor_tx import SensorTx
+
+
+def imu_frames(gyro: tuple[float, float, float], accel: tuple[float, float, float],
+               n: int = 1) -> list[can.Message]:
+    sent: list[can.Message] = []
+    tx = SensorTx(Codec(), lambda m: sent.append(can.Message(
+        arbitration_id=m.arbitration_id, data=bytes(m.data), is_extended_id=False)))
+    imu = ImuModel()
+    imu.gyro_x_rad_s, imu.gyro_y_rad_s, imu.gyro_z_rad_s = gyro
+    imu.accel_x_m_s2, imu.accel_y_m_s2, imu.accel_z_m_s2 = accel
+    for _ in range(n):
+        tx.send_imu(imu)
+    return sent
+
+
+def test_imu_frames_round_trip_within_one_lsb() -> None:
+    gyro = (0.1, -0.2, 0.3)
+    accel = (1.5, -0.7, 9.7)
+    meas = Measurements()
+    rx = ImuRx(Codec(), meas)
+    done = [rx.on_frame(m, 0.0) for m in imu_frames(gyro, accel)]
+    assert done == [False, False, True] and rx.samples == 1 and rx.rejected == 0
+    assert meas.gyro_x_rad_s == pytest.approx(gyro[0], abs=math.radians(0.005))
+    assert meas.gyro_y_rad_s == pytest.approx(gyro[1], abs=math.radians(0.005))
+    assert meas.gyro_z_rad_s == pytest.approx(gyro[2], abs=math.radians(0.005))
+    g = 9.80665
+    for got, want in zip((meas.accel_x_m_s2, meas.accel_y_m_s2, meas.accel_z_m_s2), accel,
+                         strict=True):
+        assert got == pytest.approx(want, abs=0.000127465 * g)
+
+
+def test_imu_rejections_are_counted_and_named() -> None:
+    meas = Measurements()
+    rx = ImuRx(Codec(), meas)
+    tx1, tx2, _tx3 = imu_frames((0, 0, 0), (0, 0, 9.8))
+    bad_crc = can.Message(arbitration_id=tx1.arbitration_id,
+                          data=bytes(tx1.data[:7]) + bytes([tx1.data[7] ^ 1]))
+    short = can.Message(arbitration_id=tx2.arbitration_id, data=bytes(tx2.data[:6]))
+    assert not rx.on_frame(bad_crc, 0.0) and rx.bad_crc == 1
+    assert not rx.on_frame(short, 0.0) and rx.bad_dlc == 1
+    # A TX3 from another sample: the counters do not agree.
+    later = imu_frames((0, 0, 0), (0, 0, 9.8), n=2)
+    rx.on_frame(tx1, 0.0)
+    rx.on_frame(tx2, 0.0)
+    assert not rx.on_frame(later[5], 0.0) and rx.bad_counter == 1
+    assert rx.samples == 0 and rx.rejected == 3
+
+
+def test_rider_command_alive_counter_freshness_and_enable() -> None:
+    sent: list[can.Message] = []
+    tx = SensorTx(Codec(), lambda m: sent.append(can.Message(
+        arbitration_id=m.arbitration_id, data=bytes(m.data), is_extended_id=False)))
+    cmd = Commands()
+    rx = RiderRx(Codec(), cmd, timeout_s=0.1)
+    tx.send_rider(0.8, -0.5)
+    tx.send_rider(0.7, -0.5, enable=False)
+    assert rx.on_frame(sent[0], 1.0) and cmd.speed_cmd_m_s == pytest.approx(0.8)
+    assert cmd.yaw_ref_rad == pytest.approx(-0.5, abs=1e-4)
+    assert not rx.on_frame(sent[0], 1.01)  # repeated alive counter
+    assert rx.rejected == 1
+    assert rx.ok(1.05) and not rx.ok(1.2)
+    assert rx.on_frame(sent[1], 1.02) and cmd.speed_cmd_m_s == 0.0  # ENABLE = 0: stop
+
+
+@pytest.mark.parametrize("name", ["fig3", "fig4"])
+def test_scenario_document_gives_the_same_plan_as_the_toml(name: str) -> None:
+    scenario = load_scenario(name)
+    from_toml = load_plan(name)
+    from_doc = plan_from_document(scenario_document(scenario), name=name)
+    assert from_doc == dataclasses.replace(from_toml, pitch_rad=from_doc.pitch_rad)
+    assert from_doc.pitch_rad == pytest.approx(scenario.initial.pitch_rad, abs=1e-15)
+    heavy = plan_from_document(scenario_document(scenario.with_plant(load_mass_kg=40.0)))
+    assert heavy.vehicle.load_mass_kg == 40.0
+    for t in (0.0, 3.9, 4.0, 7.99, 8.0, 12.5):
+        assert from_doc.speed_cmd.value_at(t) == scenario.speed_cmd_m_s(t)
+        assert from_doc.yaw_ref.value_at(t) == scenario.yaw_ref_rad(t)
+
+
+def test_plan_errors_name_the_field(tmp_path: Path) -> None:
+    with pytest.raises(PlanError, match="duration_s"):
+        plan_from_document({"duration_s": -1.0})
+    with pytest.raises(PlanError, match=r"speed_cmd\.kind"):
+        plan_from_document({"duration_s": 1.0, "speed_cmd": {"kind": "ramp"}})
+    with pytest.raises(PlanError, match=r"plant\."):
+        plan_from_document({"duration_s": 1.0, "plant": {"chassis_mass_kg": -3.0}})
+    with pytest.raises(PlanError, match="unknown scenario"):
+        load_plan("no_such_scenario")
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(PlanError, match="cannot parse"):
+        load_plan(bad)
+
+
+def test_emulator_trace_columns_are_the_trace_columns_plus_time() -> None:
+    assert (*COLUMNS, "mono_s") == TRACE_COLUMNS
+
+
+def test_join_takes_the_first_controller_cycle_after_each_sample(tmp_path: Path) -> None:
+    emu = tmp_path / "emu.csv"
+    rows = np.zeros((4, len(TRACE_COLUMNS)))
+    rows[:, 0] = [0.0, 0.002, 0.004, 0.006]
+    rows[:, -1] = [10.0, 10.1, 10.2, 10.3]
+    np.savetxt(emu, rows, delimiter=",", header=",".join(TRACE_COLUMNS), comments="")
+    ctrl = tmp_path / "ctrl.csv"
+    header = "mono_s,est_pitch_rad,est_speed_m_s,est_yaw_rad,fault"
+    data = np.array([[9.9, 9, 9, 9, 0], [10.05, 1, 1, 1, 0], [10.15, 2, 2, 2, FAULT_SATURATED],
+                     [10.25, 3, 3, 3, 0], [10.35, 4, 4, 4, FAULT_FALL]])
+    np.savetxt(ctrl, data, delimiter=",", header=header, comments="")
+    trace = join_traces(emu, ctrl)
+    assert list(trace["est_pitch_rad"]) == [1, 2, 3, 4]
+    assert fault_names(trace) == ["fall"]  # SATURATED is informational
+
+
+def test_bus_metrics_on_a_known_log(tmp_path: Path) -> None:
+    log = tmp_path / "bus.log"
+    writer = can.Logger(str(log))
+    t = 100.0
+    for _ in range(50):
+        for aid, dt in ((0x009, 0.0), (0x029, 0.00001), (0x174, 0.00002), (0x178, 0.00003),
+                        (0x17C, 0.00004), (0x00E, 0.00020), (0x02E, 0.00030)):
+            writer.on_message_received(can.Message(timestamp=t + dt, arbitration_id=aid,
+                                                   data=bytes(8), is_extended_id=False))
+        t += 0.002
+    writer.stop()
+    m = bus_metrics(log, control_rate_hz=500.0)
+    assert m["sensor_samples"] == 50
+    assert m["torque_frames_per_s_at_control_rate"] == {"left": 500.0, "right": 500.0}
+    assert m["sensor_to_torque_latency_us"]["p50"] == pytest.approx(260.0, abs=1.0)
+    assert m["bus_bits_per_s_at_control_rate"] == pytest.approx(7 * 500 * frame_bits_worst_case(8))
+    assert "0x00E Axis0_Set_Input_Torque" in m["frames_by_id"]
+
+
+def test_a_bus_that_cannot_be_opened_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(TwoProcessError, match="cannot open the CAN bus"):
+        run_two_process(load_scenario("fig4"), out_dir=tmp_path,
+                        bus_config={"interface": "no_such_interface", "channel": "x"})
+
+
+def test_a_controller_that_dies_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(TwoProcessError, match="controller exited"):
+        run_two_process(load_scenario("fig4"), out_dir=tmp_path,
+                        controller_args=("--sensor-timeout-cycles", "0"), timeout_s=60.0)
