@@ -60,23 +60,23 @@ def test_posture_law_sign_decreases_lyapunov() -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("controller", ["fwnn", "fbfn"])
 def test_parameters_stay_bounded_over_ten_minutes_with_noise(controller: str) -> None:
-    """10 simulated minutes at 100 Hz on the linear plant, noisy gyro/accel/encoders, speed
+    """10 simulated minutes at 200 Hz on the linear plant, noisy gyro/accel/encoders, speed
     command steps and yaw reference steps: every parameter stays in its box, torques finite."""
     cfg = dataclasses.replace(ControlConfig(), imu_mount_z_m=0.0)
     step = ControlStep(cfg, controller)
     rng = random.Random(11)
     meas, cmd, out = Measurements(), Commands(), TorqueOutput()
-    dt = 0.01
-    v = th = w = yaw = wy = 0.0
+    dt = 0.005
+    v = th = w = yaw = wy = dv = 0.0
     g = 9.80665
     r = cfg.wheel_radius_m
-    for k in range(60000):
+    for k in range(120000):
         t = k * dt
         cmd.speed_cmd_m_s = 0.5 if (t % 20.0) < 10.0 else 0.0
         cmd.yaw_ref_rad = 0.3 if (t % 30.0) < 15.0 else 0.0
         meas.gyro_y_rad_s = w + rng.gauss(0.0, 0.01)
         meas.gyro_z_rad_s = -wy + rng.gauss(0.0, 0.01)
-        meas.accel_x_m_s2 = -g * th + rng.gauss(0.0, 0.05)
+        meas.accel_x_m_s2 = dv - g * th + rng.gauss(0.0, 0.05)  # mount at the axle
         meas.accel_z_m_s2 = g + rng.gauss(0.0, 0.05)
         rel = v / r - w
         meas.left_rel_rate_rad_s = rel + wy * 0.3 / r + rng.gauss(0.0, 0.02)
