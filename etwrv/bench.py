@@ -1,0 +1,215 @@
+"""The benchmark suite behind ``etwrv bench``: every figure measured in the same run.
+
+``run_benchmarks(realtime_s)`` returns ``(summary, details)``. ``summary`` has exactly the keys of
+the issue (rates and loads as fractions):
+
+    {"step_us": {"float": {"median", "p99"}, "fixed": {...}, "reference": {...}},
+     "step_speedup_vs_reference", "allocations_per_step",
+     "codec_us_per_frame": {"ours", "cantools"},
+     "lockstep": {"cycles_per_s", "x_realtime", "ratio_to_echo"},
+     "realtime": {"rate_hz", "deadline_miss_rate", "jitter_us": {"p50", "p99", "p999"},
+                  "latency_us": {"p50", "p99"}, "naive_jitter_us": {"p50", "p99", "p999"}},
+     "bus_load": {"500k", "1M"}}
+
+Definitions (docs/benchmarks.md): step times are per call (perf_counter_ns around each
+``update``) over a varying input stream after a warm-up; the reference is
+etwrv.bench_reference (plain numpy); the speed-up is the reference's median over the float
+backend's. ``allocations_per_step`` is the larger of the two backends' net project-code blocks
+per step (etwrv.bench_alloc.net_blocks, with replay). Codec: etwrv_can.bench (mean over the
+cycle's message mix of encode + decode, ours and cantools'). Lockstep: fig4 in lockstep over the
+default bus (etwrv.twoprocess), cycles per second = sensor samples on the bus / the bus log's
+span; ``ratio_to_echo`` = that over the raw echo's cycles per second on a bus of the same kind
+(etwrv.bench_echo; 1.0 = at the stack's limit). Real time: etwrv.bench_realtime in a child
+process. Bus load: etwrv.bench_busload (worst-case stuffing, DBC frame set, 500 Hz).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from etwrv.bench_alloc import net_blocks
+from etwrv.bench_busload import configured_bus_load
+from etwrv.bench_reference import NumpyReferenceStep
+from firmware_py.control.config import ControlConfig
+from firmware_py.fixed.select import make_control_step
+from firmware_py.signals import Commands, Measurements, TorqueOutput
+
+RATE_HZ = 500.0
+DT_S = 1.0 / RATE_HZ
+STREAM_LEN = 101
+STEP_CALLS = {"float": 20000, "fixed": 4000, "reference": 4000}
+ALLOC_CALLS = {"float": 10000, "fixed": 1000}
+
+
+def input_stream(n: int = STREAM_LEN) -> list[tuple[float, ...]]:
+    """A loop of varying sensor values and commands (gyro x/y/z, accel x/z, wheel rates L/R,
+    speed command), exercising adaptation, dead zone and saturation."""
+    rows: list[tuple[float, ...]] = []
+    for k in range(n):
+        t = 2.0 * math.pi * k / n
+        rows.append((0.05 * math.sin(t), 0.3 * math.sin(2 * t), 0.2 * math.cos(t),
+                     -0.4 * math.sin(t), 9.80665 + 0.05 * math.cos(3 * t),
+                     2.0 * math.sin(t), 1.8 * math.sin(t + 0.3), 0.8 if k < n // 2 else 0.0))
+    return rows
+
+
+def step_driver(step: Any) -> tuple[Callable[[], None], Callable[[], None]]:
+    """(one cycle of ``step`` on the next stream row, rewind to the initial state)."""
+    meas, cmd, out = Measurements(), Commands(), TorqueOutput()
+    rows = input_stream()
+    n = len(rows)
+    pos = [0]
+
+    def one() -> None:
+        k = pos[0]
+        pos[0] = k + 1 if k + 1 < n else 0
+        r = rows[k]
+        meas.gyro_x_rad_s = r[0]
+        meas.gyro_y_rad_s = r[1]
+        meas.gyro_z_rad_s = r[2]
+        meas.accel_x_m_s2 = r[3]
+        meas.accel_z_m_s2 = r[4]
+        meas.left_rel_rate_rad_s = r[5]
+        meas.right_rel_rate_rad_s = r[6]
+        cmd.speed_cmd_m_s = r[7]
+        step.update(meas, cmd, DT_S, out)
+
+    def rewind() -> None:
+        if hasattr(step, "reset"):
+            step.reset()
+        pos[0] = 0
+
+    return one, rewind
+
+
+def time_per_call_us(fn: Callable[[], None], n: int, warmup: int = 500) -> dict[str, float]:
+    """Median and p99 of the per-call time (µs)."""
+    for _ in range(warmup):
+        fn()
+    clock = time.perf_counter_ns
+    samples = [0] * n
+    for i in range(n):
+        t0 = clock()
+        fn()
+        samples[i] = clock() - t0
+    arr = np.asarray(samples, dtype=float) / 1000.0
+    return {"median": float(np.median(arr)), "p99": float(np.percentile(arr, 99))}
+
+
+def _steps(config: ControlConfig) -> dict[str, Any]:
+    return {"float": make_control_step(config, "fwnn", "float"),
+            "fixed": make_control_step(config, "fwnn", "fixed"),
+            "reference": NumpyReferenceStep(config)}
+
+
+def bench_steps(scale: float = 1.0) -> dict[str, dict[str, float]]:
+    """Per-call time of the three control steps, interleaved in chunks (same machine state)."""
+    steps = _steps(ControlConfig())
+    drivers = {name: step_driver(s)[0] for name, s in steps.items()}
+    chunks = 4
+    parts: dict[str, list[dict[str, float]]] = {k: [] for k in drivers}
+    for _ in range(chunks):
+        for name, fn in drivers.items():
+            n = max(50, int(STEP_CALLS[name] * scale / chunks))
+            parts[name].append(time_per_call_us(fn, n, warmup=100))
+    return {k: {"median": statistics.median(p["median"] for p in v),
+                "p99": statistics.median(p["p99"] for p in v)} for k, v in parts.items()}
+
+
+def bench_allocations(scale: float = 1.0) -> float:
+    """Net project-code blocks per step, the larger of the two backends."""
+    worst = 0.0
+    for backend, calls in ALLOC_CALLS.items():
+        one, rewind = step_driver(make_control_step(ControlConfig(), "fwnn", backend))
+        n = max(100, int(calls * scale))
+        worst = max(worst, abs(net_blocks(one, n, warmup=200, reset=rewind)) / n)
+    return worst
+
+
+def bench_codec(scale: float = 1.0) -> dict[str, float]:
+    """Encode + decode µs per frame, ours and cantools', over one cycle's message mix."""
+    from etwrv_can.bench import codec_benchmark
+
+    result = codec_benchmark(n=max(200, int(2000 * scale)), repeats=5)
+    return {"ours": result["mean"]["ours_total"], "cantools": result["mean"]["cantools_total"]}
+
+
+def bench_lockstep(echo_cycles: int = 2000) -> tuple[dict[str, float], dict[str, Any]]:
+    """fig4 in lockstep over the default bus, and the raw echo on a bus of the same kind."""
+    from etwrv.bench_echo import echo_cycles_per_s
+    from etwrv.scenario import load_scenario
+    from etwrv.twoprocess import configured_bus, embedded_bus_config, run_two_process
+
+    scenario = load_scenario("fig4")
+    with tempfile.TemporaryDirectory(prefix="etwrv-bench-") as tmp:
+        metrics = run_two_process(scenario, "lockstep", "fwnn", Path(tmp), progress=False,
+                                  write_plot=False)
+    bus = metrics["bus"]
+    cycles_per_s = bus["sensor_samples"] / bus["wall_s"]
+    echo = echo_cycles_per_s(configured_bus() or embedded_bus_config(), echo_cycles)
+    summary = {"cycles_per_s": cycles_per_s, "x_realtime": cycles_per_s / RATE_HZ,
+               "ratio_to_echo": cycles_per_s / echo}
+    return summary, {"echo_cycles_per_s": echo, "balanced": metrics.get("balanced"),
+                     "lockstep_latency_us": bus.get("sensor_to_torque_latency_us")}
+
+
+def bench_realtime(duration_s: float) -> dict[str, Any]:
+    """etwrv.bench_realtime in a child process (its real-time set-up stays there)."""
+    cmd = [sys.executable, "-m", "etwrv.bench_realtime", "--duration-s", repr(duration_s),
+           "--rate-hz", repr(RATE_HZ)]
+    proc = subprocess.run(cmd, capture_output=True, text=True,
+                          timeout=2.0 * duration_s + 120.0, check=False)
+    lines = proc.stdout.strip().splitlines()
+    if proc.returncode != 0 or not lines:
+        raise OSError(f"real-time benchmark failed ({proc.returncode}): {proc.stderr[-800:]}")
+    result: dict[str, Any] = json.loads(lines[-1])
+    return result
+
+
+def run_benchmarks(realtime_s: float = 60.0, scale: float = 1.0,
+                   progress: Callable[[str], None] | None = None
+                   ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Run every benchmark; return (summary with the issue's keys, extra details)."""
+    say = progress if progress is not None else (lambda _msg: None)
+    say("control step (float, fixed, numpy reference)")
+    steps = bench_steps(scale)
+    say("allocations per step")
+    alloc = bench_allocations(scale)
+    say("codec (ours, cantools)")
+    codec = bench_codec(scale)
+    say("lockstep fig4 over the default bus, and the raw echo")
+    lockstep, lock_details = bench_lockstep(max(200, int(2000 * scale)))
+    say(f"real time at {RATE_HZ:g} Hz: naive loop {realtime_s:g} s, then ours {realtime_s:g} s")
+    rt = bench_realtime(realtime_s)
+    realtime = {k: rt[k] for k in ("rate_hz", "deadline_miss_rate", "jitter_us", "latency_us",
+                                   "naive_jitter_us")}
+    summary: dict[str, Any] = {
+        "step_us": steps,
+        "step_speedup_vs_reference": steps["reference"]["median"] / steps["float"]["median"],
+        "allocations_per_step": alloc,
+        "codec_us_per_frame": codec,
+        "lockstep": lockstep,
+        "realtime": realtime,
+        "bus_load": {"500k": configured_bus_load(RATE_HZ, 500_000.0),
+                     "1M": configured_bus_load(RATE_HZ, 1_000_000.0)},
+    }
+    details = {
+        **lock_details,
+        "fixed_speedup_vs_reference": steps["reference"]["median"] / steps["fixed"]["median"],
+        "codec_speedup_vs_cantools": codec["cantools"] / codec["ours"],
+        "bus_load_nominal": {"500k": configured_bus_load(RATE_HZ, 500_000.0, worst_case=False),
+                             "1M": configured_bus_load(RATE_HZ, 1_000_000.0, worst_case=False)},
+        "realtime": {k: v for k, v in rt.items() if k not in realtime},
+    }
+    return summary, details
