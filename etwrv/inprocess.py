@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from etwrv.scenario import Scenario
 from etwrv.trace import Trace
 from firmware_py.control.config import ControlConfig
-from firmware_py.control.step import ControlStep
+from firmware_py.fixed.select import AnyControlStep, make_control_step
 from firmware_py.signals import FAULT_FALL, Commands, Measurements, TorqueOutput
 from plant_emulator.drive import DriveModel
 from plant_emulator.dynamics import Vehicle
@@ -68,7 +68,7 @@ def default_control_config(scenario: Scenario, controller: str) -> ControlConfig
 STAND_S = 0.5
 
 
-def _stand(vehicle: Vehicle, imu: ImuModel, step: ControlStep, meas: Measurements, dt: float
+def _stand(vehicle: Vehicle, imu: ImuModel, step: AnyControlStep, meas: Measurements, dt: float
            ) -> None:
     """Emulate the stand: the chassis is held at the initial state (no accelerations) while the
     estimator converges (ControlStep.observe), then released."""
@@ -91,12 +91,14 @@ def run_inprocess(
     controller: str = "fwnn",
     config: ControlConfig | None = None,
     stop_on_fall: bool = True,
+    backend: str = "float",
 ) -> InProcessResult:
-    """Simulate the scenario with the given controller; return the trace and faults."""
+    """Simulate the scenario with the given controller; return the trace and faults.
+    ``backend``: "float" (ControlStep) or "fixed" (firmware_py.fixed, Q-format)."""
     start = time.perf_counter()
     params = scenario.vehicle_params()
     cfg = config if config is not None else default_control_config(scenario, controller)
-    step = ControlStep(cfg, controller)
+    step = make_control_step(cfg, controller, backend)
     vehicle = Vehicle(params)
     imu = ImuModel(scenario.imu_params(), seed=scenario.seed)
     drive_params = scenario.drive_params()

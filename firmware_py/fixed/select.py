@@ -11,11 +11,12 @@ from firmware_py.control.step import ControlStep
 from firmware_py.fixed.step import FixedControlStep
 
 BACKENDS = ("float", "fixed")
+AnyControlStep = ControlStep | FixedControlStep  # same interface, either backend
 
 
 def make_control_step(
     config: ControlConfig | None = None, controller: str = "fwnn", backend: str = "float"
-) -> ControlStep | FixedControlStep:
+) -> AnyControlStep:
     """Build the control step of the named backend."""
     if backend == "float":
         return ControlStep(config, controller)
