@@ -41,6 +41,8 @@ class FixedStateEstimator:
             "accel_filter_time_constant_s", c.accel_filter_time_constant_s, FRAC24
         )
         self.gyro_weight = check_fits("yaw_gyro_weight", c.yaw_gyro_weight, FRAC24)
+        self.gyro_saturation = check_fits("gyro_saturation_rad_s", c.gyro_saturation_rad_s,
+                                          FRAC24)
         self.pitch = 0
         self.pitch_rate = 0
         self.speed = 0
@@ -102,5 +104,8 @@ class FixedStateEstimator:
         yaw_gyro = sub(mul24(gyro_x, sin24(th)), mul24(gyro_z, cos24(th)))
         yaw_odo = mul24(sub(left_rate, right_rate), self.radius_over_track)
         w = self.gyro_weight
+        sat = self.gyro_saturation
+        if not (-sat < gyro_z < sat and -sat < gyro_x < sat):
+            w = 0  # a clipped gyro reading would drag the yaw estimate: odometry only
         self.yaw_rate = add(mul24(yaw_gyro, w), mul24(yaw_odo, ONE24 - w))
         self.yaw = add(self.yaw, mul24(self.yaw_rate, dt))

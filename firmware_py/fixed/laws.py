@@ -76,11 +76,13 @@ class FixedPostureLaw:
         self.f_hat = 0
 
     def update(self, pitch: int, pitch_rate: int, speed: int, speed_ref: int, dt: int,
-               adapt: bool = True) -> int:
-        """C_θ for one cycle; adapts the network and ĝ unless adapt is False."""
+               adapt: bool = True, integrate: bool = True) -> int:
+        """C_θ for one cycle; adapts the network and ĝ unless adapt is False; the speed
+        integral holds while integrate is False (reference still ramping)."""
         v_e = sub(speed, speed_ref)
         lim = self.int_limit
-        self.speed_integral = clamp(add(self.speed_integral, mul24(v_e, dt)), -lim, lim)
+        if integrate:
+            self.speed_integral = clamp(add(self.speed_integral, mul24(v_e, dt)), -lim, lim)
         s1 = add(pitch_rate, mul24(pitch, self.kp2))
         s2 = add(v_e, mul24(self.speed_integral, self.k_i))
         s = add(mul24(s1, self.r1), mul24(s2, self.r2))
@@ -168,12 +170,13 @@ class FixedLqrPostureLaw:
         self.speed_integral = 0
 
     def update(self, pitch: int, pitch_rate: int, speed: int, speed_ref: int, dt: int,
-               adapt: bool = True) -> int:
-        """C_θ for one cycle (adapt is ignored)."""
+               adapt: bool = True, integrate: bool = True) -> int:
+        """C_θ for one cycle (adapt is ignored; integral held while not integrate)."""
         k = self.k
         v_e = sub(speed, speed_ref)
         lim = self.int_limit
-        self.speed_integral = clamp(add(self.speed_integral, mul24(v_e, dt)), -lim, lim)
+        if integrate:
+            self.speed_integral = clamp(add(self.speed_integral, mul24(v_e, dt)), -lim, lim)
         acc = add(add(mul24(k[0], self.speed_integral), mul24(k[1], v_e)),
                   add(mul24(k[2], pitch), mul24(k[3], pitch_rate)))
         return -acc

@@ -80,6 +80,9 @@ class FixedControlStep:
         self.fall_limit = check_fits("fall_limit_rad", c.fall_limit_rad, FRAC24)
         self.speed_cmd_limit = check_fits("speed_cmd_limit_m_s", c.speed_cmd_limit_m_s, FRAC24)
         self.accel_limit = check_fits("accel_limit_m_s2", c.accel_limit_m_s2, FRAC24)
+        self.hold_integral = bool(c.hold_integral_while_ramping)
+        self.ramp_threshold = check_fits("ramp_integral_threshold_m_s",
+                                         c.ramp_integral_threshold_m_s, FRAC24)
         self.speed_ref = 0
         self.yaw_err = 0
         self.torque_pitch = 0
@@ -180,7 +183,12 @@ class FixedControlStep:
         # |speed_ref| ≤ lim after the clamp: the sum cannot overflow.
         self.speed_ref = self.speed_ref + clamp(sub(target, self.speed_ref), -step, step)
         self.yaw_err = sub(est.yaw, _q24(cmd.yaw_ref_rad))
-        c_pitch = self.posture.update(pitch, est.pitch_rate, est.speed, self.speed_ref, dt)
+        ramping = self.speed_ref != target
+        v_err = sub(est.speed, self.speed_ref)
+        far = v_err > self.ramp_threshold or v_err < -self.ramp_threshold
+        integrate = not (self.hold_integral and ramping and not far)
+        c_pitch = self.posture.update(pitch, est.pitch_rate, est.speed, self.speed_ref, dt,
+                                      integrate=integrate)
         c_yaw = self.yaw.update(self.yaw_err, est.yaw_rate, dt)
         fault = FAULT_NONE
         t_max = self.t_max
