@@ -30,18 +30,18 @@ def test_posture_law_sign_decreases_lyapunov() -> None:
     for j in range(5):
         ideal.weights[j] = rng.uniform(-40.0, 40.0)
     f_star = ideal.evaluate(x)
-    s, k6, dt, r_w = 0.3, 50.0, 1e-4, 200.0
+    s, k6, dt, r_w = 0.3, 50.0, 4e-4, 200.0
 
     def lyap() -> float:
         w = sum((a - b) ** 2 for a, b in zip(ideal.weights, est.weights, strict=True))
         return 0.5 * s * s + w / (2.0 * r_w * abs(delta))
 
     values = [lyap()]
-    for k in range(40000):
+    for k in range(10000):
         torque = est.evaluate(x) + k6 * s
         s += dt * delta * (torque - f_star)
         est.adapt(s, dt, r_w, 0.0, 0.0)
-        if k % 1000 == 999:
+        if k % 250 == 249:
             values.append(lyap())
     assert all(b <= a * (1 + 1e-9) for a, b in itertools.pairwise(values))
     assert values[-1] < values[0]
@@ -50,7 +50,7 @@ def test_posture_law_sign_decreases_lyapunov() -> None:
     est.reset()
     s = 0.3
     v0 = lyap()
-    for _ in range(40000):
+    for _ in range(10000):
         torque = est.evaluate(x) + k6 * s
         s += dt * delta * (torque - f_star)
         est.adapt(-s, dt, r_w, 0.0, 0.0)
