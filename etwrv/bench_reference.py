@@ -3,8 +3,9 @@
 What someone would write from the paper's equations with numpy, without the firmware's
 preallocation discipline: the FWNN of eq 9 on arrays (W: n, c and ω: n×m), the analytic
 derivatives of eq 19, the adaptation laws of eqs 25/44 with projection, the posture/speed law
-(eqs 28, 30, 34) and yaw law (eqs 11, 13) with the same boundary layer and dead zone as
-firmware_py.control.laws, the same complementary-filter estimator and the mixer of eq 5. It
+(eqs 28, 30, 34) and yaw law (eqs 11, 13) with the same boundary layer, dead zone and
+speed-integral hold as firmware_py.control, the same complementary-filter estimator and the
+mixer of eq 5. It
 uses the same ControlConfig, so it computes the same torques (to rounding) as the float
 backend — tests/test_bench.py checks that — and the timing comparison is like for like.
 
@@ -112,16 +113,20 @@ class NumpyReferenceStep:
         pred = th + rate * dt
         th = pred + k * (np.arctan2(-f[0], f[1]) - pred)
         self.state[0] = th
-        yaw_rate = (c.yaw_gyro_weight * (gyro[0] * np.sin(th) - gyro[2] * np.cos(th))
-                    + (1.0 - c.yaw_gyro_weight) * r * (wheels[0] - wheels[1]) / c.track_width_m)
+        w = c.yaw_gyro_weight if np.all(np.abs(gyro[[0, 2]]) < c.gyro_saturation_rad_s) else 0.0
+        yaw_rate = (w * (gyro[0] * np.sin(th) - gyro[2] * np.cos(th))
+                    + (1.0 - w) * r * (wheels[0] - wheels[1]) / c.track_width_m)
         self.state[2] += yaw_rate * dt
         # Speed reference and posture law (eqs 28, 30, 34, 44).
         target = np.clip(cmd.speed_cmd_m_s, -c.speed_cmd_limit_m_s, c.speed_cmd_limit_m_s)
         self.v_ref += np.clip(target - self.v_ref, -c.accel_limit_m_s2 * dt,
                               c.accel_limit_m_s2 * dt)
         v_e = speed - self.v_ref
-        self.integral = np.clip(self.integral + v_e * dt, -c.speed_integral_limit_m,
-                                c.speed_integral_limit_m)
+        hold = (c.hold_integral_while_ramping and self.v_ref != target
+                and abs(v_e) <= c.ramp_integral_threshold_m_s)  # anti-windup during a ramp
+        if not hold:
+            self.integral = np.clip(self.integral + v_e * dt, -c.speed_integral_limit_m,
+                                    c.speed_integral_limit_m)
         S = c.r1 * (rate + c.kp2 * th) + c.r2 * (v_e + c.speed_integral_gain * self.integral)
         f_hat = self.posture.evaluate(np.array([th, rate, speed, self.v_ref]))
         phi_b = c.posture_boundary_layer
