@@ -203,22 +203,45 @@ class EmulatorApp:
             self._on_frame(msg)
             msg = recv(0.0)
 
+    def _quiet(self, silence_s: float, limit_s: float = 0.5) -> None:
+        """Take frames until the bus has been silent for ``silence_s`` (at most ``limit_s``).
+
+        Re-aligns the lockstep pairing: afterwards every frame the controller sends answers a
+        sample published later, so "both torques after sample k" are those of cycle k.
+        """
+        recv = self.bus.recv
+        end = time.monotonic() + limit_s
+        while time.monotonic() < end:
+            msg = recv(silence_s)
+            if msg is None:
+                return
+            self._on_frame(msg)
+
     def run_lockstep(self) -> None:
         """The emulator is the clock (see the module docstring)."""
         cfg = self.config
         missed_in_a_row = 0
         while not self._done():
             mono = time.monotonic()  # before publishing: the controller's cycle comes after it
-            self._publish()
-            if self.sim.released:
+            released_now = self._publish()
+            if released_now:
+                # The cycle that confirms closed loop sends torque 0 (bring-up) and then the
+                # law's torque: take both, the last one counts.
+                self._wait_torques(cfg.lockstep_timeout_s)
+                self._quiet(cfg.stand_step_s)
+            elif self.sim.released:
                 timeout = cfg.lockstep_timeout_s if missed_in_a_row < 3 else cfg.stand_step_s
                 if self._wait_torques(timeout):
                     missed_in_a_row = 0
                 else:
                     self.lockstep_timeouts += 1
                     missed_in_a_row += 1
+                    self._quiet(cfg.stand_step_s)
             else:
+                # On the stand the controller is still bringing the drives up and answers a
+                # sample with no torque or torque 0; wait until it has gone quiet.
                 self._wait_torques(cfg.stand_step_s)
+                self._quiet(cfg.stand_step_s)
             self._drain()
             self._finish_sample(mono)
 

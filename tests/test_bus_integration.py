@@ -234,11 +234,11 @@ class TestUdpMulticast(BusTests):
         from etwrv.trace import Trace
 
         tmp = tmp_path_factory.mktemp("bus")
-        first = self.run_pair("fig4", "lockstep", tmp)["out"]
-        again = run_two_process(load_scenario("fig4"), mode="lockstep", out_dir=tmp / "again",
+        for run in ("first", "again"):  # back to back, each on a bus of its own
+            m = run_two_process(load_scenario("fig4"), mode="lockstep", out_dir=tmp / run,
                                 bus_config=self.bus_config(), progress=False, write_plot=False)
-        assert again["balanced"] is True
-        a = Trace.read_csv(first / "trace.csv").data
+            assert m["balanced"] is True
+        a = Trace.read_csv(tmp / "first" / "trace.csv").data
         b = Trace.read_csv(tmp / "again" / "trace.csv").data
         assert a.shape == b.shape
         assert (a == b).all()  # bit for bit: plant, torques and the joined estimates
