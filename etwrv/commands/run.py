@@ -26,16 +26,19 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--json", action="store_true", help="last stdout line = metrics JSON")
     p.add_argument("--force", action="store_true",
                    help="run even if the bus load exceeds 80 %% (etwrv.bench_busload)")
+    p.add_argument("--backend", choices=("float", "fixed"), default="float",
+                   help="control-step arithmetic: float, or fixed (Q-format; in-process only)")
     p.set_defaults(func=main)
 
 
-def run_inprocess_to_dir(scenario: Scenario, controller: str, out_dir: Path) -> dict[str, Any]:
+def run_inprocess_to_dir(scenario: Scenario, controller: str, out_dir: Path,
+                         backend: str = "float") -> dict[str, Any]:
     """In-process run; writes metrics.json, trace.csv, plot.png; returns the metrics."""
     from etwrv.inprocess import run_inprocess
     from etwrv.metrics import compute_metrics
     from etwrv.plot import plot_run
 
-    result = run_inprocess(scenario, controller)
+    result = run_inprocess(scenario, controller, backend=backend)
     metrics = compute_metrics(result.trace, scenario, "inprocess", controller,
                               faults=result.faults)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -47,10 +50,14 @@ def run_inprocess_to_dir(scenario: Scenario, controller: str, out_dir: Path) -> 
     return metrics
 
 
-def run_to_dir(scenario: Scenario, mode: str, controller: str, out_dir: Path) -> dict[str, Any]:
+def run_to_dir(scenario: Scenario, mode: str, controller: str, out_dir: Path,
+               backend: str = "float") -> dict[str, Any]:
     """Dispatch on the mode (lockstep/realtime live in etwrv.twoprocess)."""
     if mode == "inprocess":
-        return run_inprocess_to_dir(scenario, controller, out_dir)
+        return run_inprocess_to_dir(scenario, controller, out_dir, backend)
+    if backend != "float":
+        raise ValueError(f"--backend {backend} runs with --mode inprocess only "
+                         "(the firmware process uses the float backend)")
     try:
         twoprocess = importlib.import_module("etwrv.twoprocess")
     except ModuleNotFoundError as exc:
@@ -74,7 +81,7 @@ def main(args: argparse.Namespace) -> int:
 
         check_bus_load(scenario.control_rate_hz, force=args.force)
     out_dir = args.out if args.out is not None else Path("runs") / scenario.name
-    metrics = run_to_dir(scenario, args.mode, args.controller, out_dir)
+    metrics = run_to_dir(scenario, args.mode, args.controller, out_dir, args.backend)
     wall = metrics.pop("_wall_time_s", None)
     if not args.json:
         for key, value in metrics.items():
