@@ -185,9 +185,13 @@ class EmulatorApp:
 
     # ------------------------------------------------------------------ modes
     def _wait_torques(self, timeout_s: float) -> bool:
+        """Wait until every axis in closed loop got a Set_Input_Torque since the sample."""
         deadline = time.monotonic() + timeout_s
         recv = self.bus.recv
-        while not (self._torque_seen[0] and self._torque_seen[1]):
+        axes = self.sim.axes
+        seen = self._torque_seen
+        closed = AxisState.CLOSED_LOOP_CONTROL
+        while not ((seen[0] or axes[0].state != closed) and (seen[1] or axes[1].state != closed)):
             remaining = deadline - time.monotonic()
             if remaining <= 0.0:
                 return False

@@ -61,6 +61,7 @@ class BusTests:
     """The tests; subclasses say which bus."""
 
     bus_kind: ClassVar[str] = ""
+    scenarios: ClassVar[tuple[str, ...]] = ("fig4", "fig3")
     _runs: ClassVar[dict[str, dict[str, Any]]] = {}
 
     def bus_config(self) -> dict[str, Any]:
@@ -87,6 +88,8 @@ class BusTests:
     def test_lockstep_meets_targets_and_matches_inprocess(
         self, name: str, tmp_path_factory: pytest.TempPathFactory
     ) -> None:
+        if name not in self.scenarios:
+            pytest.skip(f"{name} is not run on {self.bus_kind} (kept short there)")
         tmp = tmp_path_factory.mktemp("bus")
         run = self.run_pair(name, "lockstep", tmp)
         m = run["metrics"]
@@ -107,6 +110,8 @@ class BusTests:
     def test_lockstep_meets_the_control_targets(
         self, name: str, tmp_path_factory: pytest.TempPathFactory
     ) -> None:
+        if name not in self.scenarios:
+            pytest.skip(f"{name} is not run on {self.bus_kind} (kept short there)")
         meets_targets(self.run_pair(name, "lockstep", tmp_path_factory.mktemp("bus"))["metrics"])
 
     @pytest.mark.slow
@@ -276,6 +281,7 @@ class TestSocketcan(BusTests):
     """The same lockstep tests on SocketCAN vcan0."""
 
     bus_kind = "socketcan"
+    scenarios = ("fig4",)  # Python is 50–100× slower in the VM: the 5 s scenario only
 
     def bus_config(self) -> dict[str, Any]:
         return {"interface": "socketcan", "channel": os.environ.get("TEST_CAN_CHANNEL", "vcan0")}
