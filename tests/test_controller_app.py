@@ -1,0 +1,154 @@
+"""The controller's cycle without a bus: bring-up to RUNNING against emulated axes, the safe
+state on the bus, the controlled stop, and no allocation of ours per cycle (tracemalloc)."""
+
+from __future__ import annotations
+
+import tracemalloc
+
+import can
+import pytest
+
+from etwrv_can.codec import Codec
+from etwrv_can.odrive import AxisState, Cmd
+from firmware_py.app import AppConfig, ControllerApp
+from firmware_py.safety import LifeState
+from firmware_py.signals import FAULT_IMU_TIMEOUT, FAULT_RIDER_LOST
+from plant_emulator.drive import DriveModel
+from plant_emulator.imu import ImuModel
+from plant_emulator.odrive_axis import OdriveAxisEmulator
+from plant_emulator.sensor_tx import SensorTx
+
+DT = 0.002
+
+
+class Rig:
+    """A ControllerApp wired to two emulated axes and an IMU/rider sender, cycle by cycle."""
+
+    def __init__(self, trigger: str = "timer") -> None:
+        self.to_ctrl: list[can.Message] = []
+        self.from_ctrl: list[can.Message] = []
+        rig = self
+
+        class Bus:
+            def send(self, msg: can.Message) -> None:
+                rig.from_ctrl.append(msg)
+
+            def recv(self, timeout: float) -> None:
+                return None
+
+        self.app = ControllerApp(Bus(), AppConfig(trigger=trigger))  # type: ignore[arg-type]
+        codec = Codec()
+        self.axes = [
+            OdriveAxisEmulator(codec, n, DriveModel(), self.to_ctrl.append,
+                               heartbeat_period_s=0.0, encoder_period_s=0.0)
+            for n in (0, 1)
+        ]
+        self.tx = SensorTx(codec, self.to_ctrl.append)
+        self.imu = ImuModel()
+        self.imu.accel_z_m_s2 = 9.80665
+        self.k = 0
+        self.imu_on = True
+        self.rider_on = True
+
+    def cycle(self) -> None:
+        k = self.k
+        t = k * DT
+        self.to_ctrl.clear()
+        if k % 50 == 0:
+            for axis in self.axes:
+                axis.publish_heartbeat()
+        for axis in self.axes:
+            axis.publish_estimates()
+        if self.imu_on:
+            self.tx.send_imu(self.imu)
+        if self.rider_on and k % 10 == 0:
+            self.tx.send_rider(0.0, 0.0)
+        for msg in self.to_ctrl:
+            self.app.on_frame(msg, t)
+        self.from_ctrl.clear()
+        self.app.on_cycle(t, k)
+        for msg in self.from_ctrl:
+            for axis in self.axes:
+                axis.on_frame(msg, t)
+        for axis in self.axes:
+            axis.poll(t)
+        self.k += 1
+
+    def run(self, n: int) -> None:
+        for _ in range(n):
+            self.cycle()
+
+
+def running_rig() -> Rig:
+    rig = Rig()
+    rig.run(200)
+    assert rig.app.safety.state == LifeState.RUNNING
+    assert all(a.state == AxisState.CLOSED_LOOP_CONTROL for a in rig.axes)
+    return rig
+
+
+def test_bring_up_reaches_running_and_sends_torque_every_cycle() -> None:
+    rig = running_rig()
+    rig.cycle()
+    torque_ids = {n << 5 | Cmd.SET_INPUT_TORQUE for n in (0, 1)}
+    assert {m.arbitration_id for m in rig.from_ctrl} >= torque_ids
+
+
+def test_lost_imu_gives_safe_torque_zero_idle_and_status_on_the_bus() -> None:
+    rig = running_rig()
+    rig.imu_on = False
+    sent: list[tuple[int, bytes]] = []
+    for _ in range(5):
+        rig.cycle()
+        sent += [(m.arbitration_id, bytes(m.data)) for m in rig.from_ctrl]
+        if rig.app.safety.latched:
+            break
+    app = rig.app
+    assert app.safety.state == LifeState.SAFE and app.safety.cause & FAULT_IMU_TIMEOUT
+    assert app.latched_cycle - app.last_sample_cycle == 3
+    db_ids = [aid for aid, _ in sent]
+    for n in (0, 1):
+        assert n << 5 | Cmd.SET_AXIS_STATE in db_ids  # IDLE requested
+    status = Codec().frame("CTRL_STATUS")
+    status.decode([d for aid, d in sent if aid == 0x300][-1])  # sent at once on entering SAFE
+    assert status.values.STATE == LifeState.SAFE
+    assert status.values.FAULT_CODE & FAULT_IMU_TIMEOUT
+    rig.run(60)  # the axes confirm IDLE; no torque is sent any more
+    assert all(a.state == AxisState.IDLE for a in rig.axes)
+    assert not any(m.arbitration_id & 0x1F == Cmd.SET_INPUT_TORQUE for m in rig.from_ctrl)
+
+
+def test_lost_rider_keeps_balancing_and_says_so() -> None:
+    rig = running_rig()
+    rig.rider_on = False
+    rig.run(80)
+    assert rig.app.safety.state == LifeState.STOPPING
+    assert rig.app.safety.fault & FAULT_RIDER_LOST
+    assert rig.app.safety.torque_allowed
+    rig.rider_on = True
+    rig.run(20)
+    assert rig.app.safety.state == LifeState.RUNNING
+
+
+def test_stop_request_is_orderly() -> None:
+    rig = running_rig()
+    rig.app.request_stop()
+    rig.cycle()
+    assert rig.app.safety.state == LifeState.SAFE and rig.app.safety.cause == 0
+    assert rig.app.loop.stopping
+
+
+@pytest.mark.slow
+def test_cycle_allocates_nothing_of_ours() -> None:
+    rig = running_rig()
+    rig.run(200)
+    tracemalloc.start()
+    before = tracemalloc.take_snapshot()
+    rig.run(3000)
+    after = tracemalloc.take_snapshot()
+    tracemalloc.stop()
+    grown = [
+        s for s in after.compare_to(before, "filename")
+        if "/firmware_py/" in s.traceback[0].filename and s.size_diff > 0
+    ]
+    assert sum(s.size_diff for s in grown) < 4096, [str(s) for s in grown]
