@@ -15,12 +15,12 @@ so that the adaptive paths, the dead zone and the saturation branches all run.
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Callable
 
 import pytest
 
+from etwrv.bench import step_driver
 from etwrv.bench_alloc import STATE_NOISE_BLOCKS, net_blocks, noise_bound, numpy_use, process_blocks
 from etwrv_can.codec import Codec
 from firmware_py.control.config import ControlConfig
@@ -34,48 +34,14 @@ TRACED_STEPS = {"float": N_STEPS if _FULL else 20_000, "fixed": N_STEPS if _FULL
 PERIOD = 97
 
 
-def _stream() -> list[tuple[float, ...]]:
-    rows = []
-    for k in range(PERIOD):
-        t = k / PERIOD
-        rows.append((
-            0.05 * math.sin(2 * math.pi * t),  # gyro x
-            0.3 * math.sin(4 * math.pi * t),  # gyro y
-            0.2 * math.cos(2 * math.pi * t),  # gyro z
-            -0.4 * math.sin(2 * math.pi * t),  # accel x
-            9.80665 + 0.05 * math.cos(6 * math.pi * t),  # accel z
-            2.0 * math.sin(2 * math.pi * t),  # left wheel rate
-            1.8 * math.sin(2 * math.pi * t + 0.3),  # right wheel rate
-            0.8 if k < PERIOD // 2 else 0.0,  # speed command
-        ))
-    return rows
-
-
 def _driver(backend: str) -> tuple[Callable[[], None], Callable[[], None], list[object]]:
+    """One step on the next row of etwrv.bench's varying input stream, and a rewind."""
     step = make_control_step(ControlConfig(), "fwnn", backend)
-    meas, cmd, out = Measurements(), Commands(), TorqueOutput()
-    rows = _stream()
-    state = [0]
-
-    def one() -> None:
-        k = state[0]
-        state[0] = k + 1 if k + 1 < PERIOD else 0
-        r = rows[k]
-        meas.gyro_x_rad_s = r[0]
-        meas.gyro_y_rad_s = r[1]
-        meas.gyro_z_rad_s = r[2]
-        meas.accel_x_m_s2 = r[3]
-        meas.accel_z_m_s2 = r[4]
-        meas.left_rel_rate_rad_s = r[5]
-        meas.right_rel_rate_rad_s = r[6]
-        cmd.speed_cmd_m_s = r[7]
-        step.update(meas, cmd, 0.002, out)
-
-    def rewind() -> None:
-        step.reset()
-        state[0] = 0
-
-    return one, rewind, [step, meas, cmd, out]
+    one, rewind = step_driver(step)
+    slots = [c.cell_contents for c in one.__closure__ or ()
+             if isinstance(c.cell_contents, Measurements | Commands | TorqueOutput)]
+    assert len(slots) == 3
+    return one, rewind, [step, *slots]
 
 
 @pytest.mark.slow

@@ -103,13 +103,18 @@ def test_config_that_does_not_fit_the_format_is_refused() -> None:
 
 
 def test_initial_parameters_match_the_float_network() -> None:
-    a = ControlStep(ControlConfig(), "fwnn")
-    b = FixedControlStep(ControlConfig(), "fwnn")
-    assert isinstance(a.posture, type(a.posture)) and b.posture.net.within_bounds()
-    for j in range(a.config.n_nodes):
-        assert abs(b.posture.net.weights[j] / 65536 - a.posture.net.weights[j]) <= 1e-5
+    from firmware_py.control.laws import PostureLaw
+    from firmware_py.fixed.laws import FixedPostureLaw
+
+    a = ControlStep(ControlConfig(), "fwnn").posture
+    b = FixedControlStep(ControlConfig(), "fwnn").posture
+    assert isinstance(a, PostureLaw) and isinstance(b, FixedPostureLaw)
+    assert b.net.within_bounds()
+    for j in range(a.net.n_nodes):
+        assert abs(b.net.weights[j] / 65536 - a.net.weights[j]) <= 1e-5
         for i in range(4):
-            assert abs(b.posture.net.centers[j][i] / 2**24 - a.posture.net.centers[j][i]) <= 1e-7
+            assert abs(b.net.centers[j][i] / 2**24 - a.net.centers[j][i]) <= 1e-7
+            assert abs(b.net.dilations[j][i] / 2**24 - a.net.dilations[j][i]) <= 1e-7
 
 
 class _Recorder:
