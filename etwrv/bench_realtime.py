@@ -16,7 +16,9 @@ the IMU do in real-time mode:
 Measured: period jitter = |wake_k − wake_(k−1) − period| (p50/p99/p99.9, µs); deadline-miss rate
 (ours) = (late wake-ups beyond a fifth of a period + skipped cycles) / scheduled cycles; and
 sensor-to-torque latency = time from the arrival of the sample's IMU TX3 to both torque frames
-sent (p50/p99, µs; includes the wait for the next deadline, up to one period).
+sent (p50/p99, µs; from the kernel's receive timestamp of TX3 to the wall clock after the
+second send, so a loop that reads its socket late pays for it; includes the wait for the next
+deadline, up to one period, since the publisher's clock is not the loop's).
 
 Runs in its own process (``python -m etwrv.bench_realtime --duration-s S``; last stdout line
 JSON) so that SCHED_FIFO and mlockall never leak into the caller.
@@ -74,7 +76,9 @@ class BenchCycle:
         """Decode a sensor frame; TX3 completes (and timestamps) a sample."""
         fc = self.by_id.get(msg.arbitration_id)
         if fc is not None and fc.decode(msg.data) and msg.arbitration_id == IMU_TX3_ID:
-            self.sample_s = now_s
+            # The kernel's receive timestamp (wall clock): the same for both loops, however
+            # late a loop gets round to reading its socket.
+            self.sample_s = float(msg.timestamp)
 
     def on_cycle(self, now_s: float, cycle: int) -> None:
         """One control cycle: newest sample → step → two torque frames on the bus."""
@@ -101,7 +105,7 @@ class BenchCycle:
         if self.sample_s >= 0.0:
             k = self.n_latency
             if k < self.max_cycles:
-                self.latency[k] = time.monotonic() - self.sample_s
+                self.latency[k] = time.time() - self.sample_s
                 self.n_latency = k + 1
             self.sample_s = -1.0
 
