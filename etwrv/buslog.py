@@ -8,6 +8,7 @@ process with its own bus handle, so it hears every frame both processes send.
 
 from __future__ import annotations
 
+import socket
 import threading
 from collections import Counter
 from pathlib import Path
@@ -22,6 +23,7 @@ class BusRecorder:
     def __init__(self, bus: can.BusABC, path: str | Path) -> None:
         self.path = Path(path)
         self._bus = bus
+        self.receive_buffer_bytes = _enlarge_receive_buffer(bus)
         self._writer: Any = can.Logger(str(self.path))
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="bus-recorder", daemon=True)
@@ -58,3 +60,17 @@ class BusRecorder:
     def close_bus(self) -> None:
         """Shut the recorder's bus handle down (after :meth:`stop`)."""
         self._bus.shutdown()
+
+
+def _enlarge_receive_buffer(bus: can.BusABC, size_bytes: int = 4 << 20) -> int | None:
+    """Give a udp_multicast recorder a large socket buffer (it drops frames when it falls
+    behind: ~256 frames fit the default). Uses python-can internals (``_multicast._socket``)
+    when present; returns the buffer size granted, or None when not applicable."""
+    sock = getattr(getattr(bus, "_multicast", None), "_socket", None)
+    if not isinstance(sock, socket.socket):
+        return None
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size_bytes)
+    except OSError:
+        return None
+    return int(sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))

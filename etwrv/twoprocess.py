@@ -199,11 +199,14 @@ def _controller_config(scenario: Scenario, controller: str, out: Path) -> Path |
 
 
 def _config_dict(cfg: Any) -> dict[str, Any]:
+    """Only the settings that differ from ControlConfig's defaults (geometry, LQR gains)."""
     import dataclasses
 
+    default = type(cfg)()
     return {
         f.name: (list(v) if isinstance(v := getattr(cfg, f.name), tuple) else v)
         for f in dataclasses.fields(cfg)
+        if getattr(cfg, f.name) != getattr(default, f.name)
     }
 
 

@@ -27,13 +27,14 @@ import can
 import numpy as np
 
 from etwrv_can.codec import Codec
-from etwrv_can.link import CTRL_STATUS_ID, IMU_IDS, RIDER_CMD_ID
+from etwrv_can.link import IMU_IDS, RIDER_CMD_ID
 from firmware_py.control.config import ControlConfig
 from firmware_py.control.step import ControlStep
+from firmware_py.imu_reader import ImuReader
 from firmware_py.loop import TRIGGER_SYNC, TRIGGER_TIMER, FixedStepLoop
 from firmware_py.odrive_client import OdriveClient, OdriveClientConfig
+from firmware_py.rider_reader import RiderReader
 from firmware_py.safety import LifeState, SafetyConfig, SafetyMonitor, saturate_torque_nm
-from firmware_py.sensor_rx import ImuRx, RiderRx
 from firmware_py.signals import (
     FAULT_FALL,
     FAULT_NONFINITE_INPUT,
@@ -42,6 +43,7 @@ from firmware_py.signals import (
     Measurements,
     TorqueOutput,
 )
+from firmware_py.status_tx import StatusTx
 
 LOG = logging.getLogger(__name__)
 
@@ -109,13 +111,12 @@ class ControllerApp:
         self.right = OdriveClient(codec, OdriveClientConfig(
             node_id=config.right_node, side="right", direction=config.right_direction,
             velocity_limit_turns_s=config.vel_limit_turns_s), self.meas, send)
-        self.imu = ImuRx(codec, self.meas)
-        self.rider = RiderRx(codec, self.rider_cmd)
+        self.imu = ImuReader(codec, self.meas)
+        self.rider = RiderReader(codec, self.rider_cmd)
         self.step = ControlStep(config.control, config.controller)
         self.safety = SafetyMonitor(config.safety, self.period_s)
         self.torque_limit_nm = min(config.safety.torque_limit_nm, config.control.torque_limit_nm)
-        self._status = codec.frame("CTRL_STATUS")
-        assert self._status.arbitration_id == CTRL_STATUS_ID
+        self._status = StatusTx(codec)
         self._status_every = max(1, round(config.rate_hz / config.status_rate_hz))
         self.loop = FixedStepLoop(
             recv=bus.recv, on_frame=self.on_frame, on_cycle=self.on_cycle,
@@ -153,7 +154,7 @@ class ControllerApp:
         now = self._now(mono_s)
         if aid in IMU_IDS:
             self.imu.on_frame(msg, now)
-            if self.imu.samples != self._imu_seen:
+            if self.imu.sample_seq != self._imu_seen:
                 self._sample_mono_s = mono_s
         elif aid == RIDER_CMD_ID:
             self.rider.on_frame(msg, now)
@@ -163,7 +164,7 @@ class ControllerApp:
     def sample_ready(self) -> bool:
         """A complete sensor sample (IMU and both encoders) newer than the last cycle's."""
         return (
-            self.imu.samples != self._imu_seen
+            self.imu.sample_seq != self._imu_seen
             and self.left.encoder_seq != self._enc_seen_l
             and self.right.encoder_seq != self._enc_seen_r
         )
@@ -176,8 +177,8 @@ class ControllerApp:
         now = self._now(mono_s)
         left, right, safety, imu = self.left, self.right, self.safety, self.imu
         # Sample ages (in cycles since the newest sample of each source).
-        if imu.samples != self._imu_seen:
-            self._imu_seen = imu.samples
+        if imu.sample_seq != self._imu_seen:
+            self._imu_seen = imu.sample_seq
             self._imu_cycle = cycle
             self.last_sample_cycle = cycle
         if left.encoder_seq != self._enc_seen_l:
@@ -208,8 +209,8 @@ class ControllerApp:
                 self._imu_cycle = self._enc_cycle_l = self._enc_cycle_r = cycle
                 imu_age = enc_age = 0
         drive_faults = left.fault_bits | right.fault_bits
-        safety.update(cycle, imu_age, enc_age, imu.rejected, drive_faults, self.meas,
-                      self.step.pitch_rad, self.rider.ok(now), self.rider_cmd)
+        safety.update(cycle, imu_age, enc_age, imu.errors_total, drive_faults, self.meas,
+                      self.step.pitch_rad, self.rider.rider_ok(now), self.rider_cmd)
         out = self.out
         if safety.torque_allowed:
             self.step.update(self.meas, safety.cmd_out, self.period_s, out)
@@ -257,15 +258,12 @@ class ControllerApp:
 
     def send_status(self, cycle: int) -> None:
         """Send CTRL_STATUS (state, faults, counters, estimates); never raises."""
-        v = self._status.values
-        v.STATE = int(self.safety.state)
-        v.OVERRUN_CNT = min(self.loop.stats.overruns, 255)
-        v.CYCLE_CNT = cycle & 0xFFF
-        v.FAULT_CODE = self.safety.fault | self.out.fault
-        v.EST_PITCH = self.step.pitch_rad
-        v.EST_SPEED = self.step.speed_m_s
+        msg = self._status.encode(
+            int(self.safety.state), self.safety.fault | self.out.fault, cycle,
+            min(self.loop.stats.overruns, 255), self.step.pitch_rad, self.step.speed_m_s,
+        )
         try:
-            self.bus.send(self._status.encode())
+            self.bus.send(msg)
         except can.CanError:
             self.tx_errors += 1
 
@@ -340,6 +338,8 @@ class ControllerApp:
                 "p99": float(np.percentile(lat, 99)) if lat.size else None,
                 "max": float(lat.max()) if lat.size else None,
             },
-            "imu_rejected": int(self.imu.rejected),
+            "imu_rejected": int(self.imu.errors_total),
+            "imu_rejections": self.imu.rejections(),
+            "rider_rejections": self.rider.rejections(),
             "tx_errors": int(self.tx_errors + self.left.tx_errors + self.right.tx_errors),
         }

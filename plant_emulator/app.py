@@ -31,9 +31,10 @@ import can
 from etwrv_can.codec import Codec
 from etwrv_can.link import DRIVE_TO_HOST
 from etwrv_can.odrive import AxisState, Cmd
+from plant_emulator.imu_tx import ImuTx
 from plant_emulator.plant_sim import TRACE_COLUMNS, PlantSim
+from plant_emulator.rider_tx import RiderTx, TruthTx
 from plant_emulator.scenario_io import PlantPlan
-from plant_emulator.sensor_tx import SensorTx
 
 LOG = logging.getLogger(__name__)
 
@@ -91,7 +92,9 @@ class EmulatorApp:
         codec = Codec()
         self.sim = PlantSim(plan, codec, self._send, config.nodes, config.directions,
                             config.watchdog_timeout_s)
-        self.tx = SensorTx(codec, self._send)
+        self.imu_tx = ImuTx(codec)
+        self.rider_tx = RiderTx(codec)
+        self.truth_tx = TruthTx(codec)
         self.dt_s = self.sim.dt_s
         self.duration_s = config.duration_s if config.duration_s is not None else plan.duration_s
         self._torque_ids = tuple(n << 5 | Cmd.SET_INPUT_TORQUE for n in config.nodes)
@@ -151,13 +154,15 @@ class EmulatorApp:
         for axis in sim.axes:
             axis.publish_estimates()
         sim.imu.sample(sim.vehicle)
-        self.tx.send_imu(sim.imu)
+        for msg in self.imu_tx.encode(sim.imu):  # TX1, TX2, TX3: TX3 completes the sample
+            self._send(msg)
         t = sim.t_s
         if k % self._rider_every == 0:
-            self.tx.send_rider(self.plan.speed_cmd.value_at(t), self.plan.yaw_ref.value_at(t))
+            self._send(self.rider_tx.encode(
+                self.plan.speed_cmd.value_at(t), self.plan.yaw_ref.value_at(t), True))
         if self.config.send_truth and k % self._truth_every == 0:
             st = sim.vehicle.state
-            self.tx.send_truth(st[2], st[1], st[4])
+            self._send(self.truth_tx.encode(st[2], st[1], st[4]))
         self._torque_seen[0] = self._torque_seen[1] = False
         return released_now
 
@@ -321,5 +326,5 @@ class EmulatorApp:
             "late_steps": self.late_steps,
             "stalls": self.stalls,
             "lockstep_timeouts": self.lockstep_timeouts,
-            "tx_errors": self.tx_errors + self.tx.tx_errors,
+            "tx_errors": self.tx_errors,
         }

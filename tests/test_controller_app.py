@@ -15,8 +15,9 @@ from firmware_py.safety import LifeState
 from firmware_py.signals import FAULT_IMU_TIMEOUT, FAULT_RIDER_LOST
 from plant_emulator.drive import DriveModel
 from plant_emulator.imu import ImuModel
+from plant_emulator.imu_tx import ImuTx
 from plant_emulator.odrive_axis import OdriveAxisEmulator
-from plant_emulator.sensor_tx import SensorTx
+from plant_emulator.rider_tx import RiderTx
 
 DT = 0.002
 
@@ -43,7 +44,8 @@ class Rig:
                                heartbeat_period_s=0.0, encoder_period_s=0.0)
             for n in (0, 1)
         ]
-        self.tx = SensorTx(codec, self.to_ctrl.append)
+        self.imu_tx = ImuTx(codec)
+        self.rider_tx = RiderTx(codec)
         self.imu = ImuModel()
         self.imu.accel_z_m_s2 = 9.80665
         self.k = 0
@@ -60,9 +62,9 @@ class Rig:
         for axis in self.axes:
             axis.publish_estimates()
         if self.imu_on:
-            self.tx.send_imu(self.imu)
+            self.to_ctrl.extend(self.imu_tx.encode(self.imu))
         if self.rider_on and k % 10 == 0:
-            self.tx.send_rider(0.0, 0.0)
+            self.to_ctrl.append(self.rider_tx.encode(0.0, 0.0, True))
         for msg in self.to_ctrl:
             self.app.on_frame(msg, t)
         self.from_ctrl.clear()

@@ -1,10 +1,9 @@
-"""The pieces of the two-process run, without subprocesses: frames, scenario document, traces,
-bus metrics, and the orchestrator's clear errors."""
+"""The pieces of the two-process run, without subprocesses: scenario document, traces, bus
+metrics, and the orchestrator's clear errors (the frames are the CAN layer's, tested there)."""
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from pathlib import Path
 
 import can
@@ -16,75 +15,9 @@ from etwrv.runfiles import fault_names, join_traces, scenario_document
 from etwrv.scenario import load_scenario
 from etwrv.trace import COLUMNS
 from etwrv.twoprocess import TwoProcessError, run_two_process
-from etwrv_can.codec import Codec
-from firmware_py.sensor_rx import ImuRx, RiderRx
-from firmware_py.signals import FAULT_FALL, FAULT_SATURATED, Commands, Measurements
-from plant_emulator.imu import ImuModel
+from firmware_py.signals import FAULT_FALL, FAULT_SATURATED
 from plant_emulator.plant_sim import TRACE_COLUMNS
 from plant_emulator.scenario_io import PlanError, load_plan, plan_from_document
-from plant_emulator.sensor_tx import SensorTx
-
-
-def imu_frames(gyro: tuple[float, float, float], accel: tuple[float, float, float],
-               n: int = 1) -> list[can.Message]:
-    sent: list[can.Message] = []
-    tx = SensorTx(Codec(), lambda m: sent.append(can.Message(
-        arbitration_id=m.arbitration_id, data=bytes(m.data), is_extended_id=False)))
-    imu = ImuModel()
-    imu.gyro_x_rad_s, imu.gyro_y_rad_s, imu.gyro_z_rad_s = gyro
-    imu.accel_x_m_s2, imu.accel_y_m_s2, imu.accel_z_m_s2 = accel
-    for _ in range(n):
-        tx.send_imu(imu)
-    return sent
-
-
-def test_imu_frames_round_trip_within_one_lsb() -> None:
-    gyro = (0.1, -0.2, 0.3)
-    accel = (1.5, -0.7, 9.7)
-    meas = Measurements()
-    rx = ImuRx(Codec(), meas)
-    done = [rx.on_frame(m, 0.0) for m in imu_frames(gyro, accel)]
-    assert done == [False, False, True] and rx.samples == 1 and rx.rejected == 0
-    assert meas.gyro_x_rad_s == pytest.approx(gyro[0], abs=math.radians(0.005))
-    assert meas.gyro_y_rad_s == pytest.approx(gyro[1], abs=math.radians(0.005))
-    assert meas.gyro_z_rad_s == pytest.approx(gyro[2], abs=math.radians(0.005))
-    g = 9.80665
-    for got, want in zip((meas.accel_x_m_s2, meas.accel_y_m_s2, meas.accel_z_m_s2), accel,
-                         strict=True):
-        assert got == pytest.approx(want, abs=0.000127465 * g)
-
-
-def test_imu_rejections_are_counted_and_named() -> None:
-    meas = Measurements()
-    rx = ImuRx(Codec(), meas)
-    tx1, tx2, _tx3 = imu_frames((0, 0, 0), (0, 0, 9.8))
-    bad_crc = can.Message(arbitration_id=tx1.arbitration_id,
-                          data=bytes(tx1.data[:7]) + bytes([tx1.data[7] ^ 1]))
-    short = can.Message(arbitration_id=tx2.arbitration_id, data=bytes(tx2.data[:6]))
-    assert not rx.on_frame(bad_crc, 0.0) and rx.bad_crc == 1
-    assert not rx.on_frame(short, 0.0) and rx.bad_dlc == 1
-    # A TX3 from another sample: the counters do not agree.
-    later = imu_frames((0, 0, 0), (0, 0, 9.8), n=2)
-    rx.on_frame(tx1, 0.0)
-    rx.on_frame(tx2, 0.0)
-    assert not rx.on_frame(later[5], 0.0) and rx.bad_counter == 1
-    assert rx.samples == 0 and rx.rejected == 3
-
-
-def test_rider_command_alive_counter_freshness_and_enable() -> None:
-    sent: list[can.Message] = []
-    tx = SensorTx(Codec(), lambda m: sent.append(can.Message(
-        arbitration_id=m.arbitration_id, data=bytes(m.data), is_extended_id=False)))
-    cmd = Commands()
-    rx = RiderRx(Codec(), cmd, timeout_s=0.1)
-    tx.send_rider(0.8, -0.5)
-    tx.send_rider(0.7, -0.5, enable=False)
-    assert rx.on_frame(sent[0], 1.0) and cmd.speed_cmd_m_s == pytest.approx(0.8)
-    assert cmd.yaw_ref_rad == pytest.approx(-0.5, abs=1e-4)
-    assert not rx.on_frame(sent[0], 1.01)  # repeated alive counter
-    assert rx.rejected == 1
-    assert rx.ok(1.05) and not rx.ok(1.2)
-    assert rx.on_frame(sent[1], 1.02) and cmd.speed_cmd_m_s == 0.0  # ENABLE = 0: stop
 
 
 @pytest.mark.parametrize("name", ["fig3", "fig4"])
