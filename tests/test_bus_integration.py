@@ -44,9 +44,10 @@ FLOOR = {"max_abs_pitch_deg": 0.05, "speed_settle_s_max": 0.05, "speed_rms_err_m
          "yaw_settle_s": 0.05, "max_abs_torque_nm": 0.5}
 
 
-# Real time on a shared 2-core box without RT priority for the emulator: a sample can be late by
-# tens of ms, so the real-time tests widen the sensor timeout (default 3 cycles) to 25 cycles.
-RT_TIMEOUT_CYCLES = 25
+# Real time on this shared 2-core VM: even a bare SCHED_FIFO select() loop wakes up to ~60 ms late
+# (p99 6 ms, measured), so the real-time tests widen the sensor timeout (default 3 cycles) to
+# 50 cycles (100 ms, the drive watchdog's budget). Lockstep tests keep the default.
+RT_TIMEOUT_CYCLES = 50
 RT_CONTROLLER_ARGS = ("--sensor-timeout-cycles", str(RT_TIMEOUT_CYCLES))
 
 
