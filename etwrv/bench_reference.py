@@ -136,7 +136,7 @@ class NumpyReferenceStep:
         self.g_p = min(self.g_p + dt * c.posture_rate_g * abs(e), c.g_bound_nm)
         # Yaw law (eqs 11, 13, 25).
         yaw_err = self.state[2] - cmd.yaw_ref_rad
-        s_y = yaw_rate + c.ky * yaw_err
+        s_y = yaw_rate + np.clip(c.ky * yaw_err, -c.yaw_rate_limit_rad_s, c.yaw_rate_limit_rad_s)
         f6 = self.yaw_net.evaluate(np.array([yaw_err, yaw_rate]))
         phi_y = c.yaw_boundary_layer
         c_y = -f6 - (c.k1_nm + self.g_y) * np.clip(s_y / phi_y, -1, 1) - c.k2_nm_s_rad * s_y

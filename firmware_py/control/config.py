@@ -48,7 +48,8 @@ class ControlConfig:
     k6_nm_s_rad: float = 1115.0
     posture_boundary_layer: float = 0.1  # Φ of sat(S/Φ), rad/s
     # Yaw sliding law (eqs 11, 13).
-    ky: float = 3.0
+    ky: float = 5.0
+    yaw_rate_limit_rad_s: float = 1.8  # s_y = ω_y + sat(K_y·θ_y,e, ±this): inside the gyro range
     k1_nm: float = 1.0
     k2_nm_s_rad: float = 40.0
     yaw_boundary_layer: float = 0.05
@@ -94,6 +95,7 @@ class ControlConfig:
             "posture_boundary_layer", "yaw_boundary_layer", "ky", "k6_nm_s_rad",
             "k2_nm_s_rad", "weight_bound_nm", "center_bound", "dilation_min", "dilation_max",
             "accel_limit_m_s2", "speed_cmd_limit_m_s", "gyro_saturation_rad_s",
+            "yaw_rate_limit_rad_s",
         )
         for name in positive:
             if getattr(self, name) <= 0.0:

@@ -7,7 +7,7 @@ With Δ = r1·B4 + r2·B2 < 0 (only its sign is used), −ĝ_p·sgn(Δ·S) = +ĝ
 adaptation (eq 44) Ẇ = −r_W·φ·Δ·S becomes Ẇ = r_W'·φ·S with r_W' = r_W·|Δ|.
 
 Yaw (eqs 11, 13, 25):
-    s_y = ω_y + K_y·θ_y,e,  C_y = −f̂6(θ_y,e, ω_y) − (k1 + ĝ_y)·sat(s_y/Φ_y) − k2·s_y
+    s_y = ω_y + sat(K_y·θ_y,e, ±ω_lim),  C_y = −f̂6(θ_y,e, ω_y) − (k1 + ĝ_y)·sat(s_y/Φ_y) − k2·s_y
 with Ẇ_y = r_Wy'·φ_y·s_y (B6 > 0 folded into the rate).
 
 Both adapt on the dead-zoned surface (zero inside a fraction of the boundary layer), so sensor
@@ -118,7 +118,9 @@ class YawLaw:
                adapt: bool = True) -> float:
         """C_y [N·m] for one cycle."""
         c = self.cfg
-        s = yaw_rate_rad_s + c.ky * yaw_err_rad
+        u = c.ky * yaw_err_rad
+        lim = c.yaw_rate_limit_rad_s
+        s = yaw_rate_rad_s + (-lim if u < -lim else (lim if u > lim else u))
         self.surface = s
         x = self._x
         x[0] = yaw_err_rad

@@ -117,6 +117,7 @@ class FixedYawLaw:
             weight_bound=c.weight_bound_nm,
         )
         self.ky = check_fits("ky", c.ky, FRAC24)
+        self.rate_limit = check_fits("yaw_rate_limit_rad_s", c.yaw_rate_limit_rad_s, FRAC24)
         self.k1 = check_fits("k1_nm", c.k1_nm, FRAC16)
         self.k2 = check_fits("k2_nm_s_rad", c.k2_nm_s_rad, FRAC16)
         self.inv_phi = check_fits("yaw_boundary_layer", 1.0 / c.yaw_boundary_layer, FRAC16)
@@ -139,7 +140,8 @@ class FixedYawLaw:
 
     def update(self, yaw_err: int, yaw_rate: int, dt: int, adapt: bool = True) -> int:
         """C_y for one cycle."""
-        s = add(yaw_rate, mul24(yaw_err, self.ky))
+        lim = self.rate_limit
+        s = add(yaw_rate, clamp(mul24(yaw_err, self.ky), -lim, lim))
         self.surface = s
         x = self._x
         x[0] = yaw_err
