@@ -169,3 +169,24 @@ def test_posture_law_adapts_along_phi_for_positive_surface() -> None:
     for _ in range(200):
         last = yaw.update(0.3, 0.0, 0.002)
     assert first < 0.0 and last < first
+
+
+def test_yaw_surface_saturates_at_the_rate_limit() -> None:
+    """s_y = ω_y + sat(K_y·θ_y,e, ±ω_lim): linear (K_y·e) for small errors, ω_lim beyond, so the
+    commanded turn rate −sat(K_y·e) stays inside the gyro range; the fixed backend agrees."""
+    from firmware_py.control.laws import YawLaw
+    from firmware_py.fixed.laws import FixedYawLaw
+    from firmware_py.fixed.qmath import FRAC24, to_float, to_q
+
+    cfg = ControlConfig()
+    lim = cfg.yaw_rate_limit_rad_s
+    assert lim < cfg.gyro_saturation_rad_s
+    law = YawLaw(cfg, "mexican_hat")
+    fixed = FixedYawLaw(cfg, "mexican_hat")
+    dt = to_q(0.002, FRAC24)
+    for err, rate, expected in ((0.1, 0.2, 0.2 + cfg.ky * 0.1), (0.785, -0.5, -0.5 + lim),
+                                (-2.0, 1.0, 1.0 - lim)):
+        law.update(err, rate, 0.002, adapt=False)
+        fixed.update(to_q(err, FRAC24), to_q(rate, FRAC24), dt, adapt=False)
+        assert law.surface == pytest.approx(expected, abs=1e-12)
+        assert to_float(fixed.surface, FRAC24) == pytest.approx(expected, abs=1e-6)
