@@ -110,6 +110,7 @@ class EmulatorApp:
         self.release_mono_s: float | None = None
         self.late_steps = 0
         self.stalls = 0
+        self.max_behind_s = 0.0
         self.lockstep_timeouts = 0
         self.tx_errors = 0
         self.end_reason = ""
@@ -274,6 +275,8 @@ class EmulatorApp:
                 elif clock() >= next_deadline:
                     break
             behind = clock() - next_deadline
+            if behind > self.max_behind_s:
+                self.max_behind_s = behind
             if behind > period:
                 self.late_steps += 1
                 if behind > MAX_CATCH_UP_S:
@@ -325,6 +328,7 @@ class EmulatorApp:
             "watchdog_timeout_s": self.config.watchdog_timeout_s,
             "late_steps": self.late_steps,
             "stalls": self.stalls,
+            "max_behind_s": round(self.max_behind_s, 6),
             "lockstep_timeouts": self.lockstep_timeouts,
             "tx_errors": self.tx_errors,
         }

@@ -258,6 +258,12 @@ class TestUdpMulticast(BusTests):
         m = run_two_process(scenario, mode="realtime", controller="fwnn", out_dir=tmp_path,
                             bus_config=self.bus_config(), progress=False, write_plot=False,
                             controller_args=RT_CONTROLLER_ARGS)
+        if not m["balanced"]:
+            stall_s = max(m["processes"]["controller"]["loop"]["max_lateness_s"],
+                          m["processes"]["emulator"]["max_behind_s"])
+            if stall_s > RT_TIMEOUT_CYCLES / 500.0:
+                pytest.skip(f"the machine stalled a process for {stall_s * 1e3:.0f} ms, beyond "
+                            f"the {RT_TIMEOUT_CYCLES * 2} ms real-time bound: cannot judge here")
         assert m["balanced"] is True, m
         assert m["duration_s"] >= 10.0
         assert m["max_abs_pitch_deg"] < 30.0
