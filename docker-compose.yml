@@ -15,7 +15,8 @@
 # Settings (environment or .env): CAN_INTERFACE / CAN_CHANNEL (python-can's own variables;
 # default socketcan vcan0; CAN_CONFIG for extra JSON bus arguments, e.g. udp_multicast's port),
 # ETWRV_SCENARIO (fig3), ETWRV_CONTROLLER (fwnn), ETWRV_MODE (emulator: realtime|lockstep) with
-# ETWRV_TRIGGER (controller: timer|sync; lockstep needs sync), ETWRV_OUT (./runs/compose),
+# ETWRV_TRIGGER (controller: timer|sync; lockstep needs sync), ETWRV_SENSOR_TIMEOUT_CYCLES (3;
+# a shared host without RT priority may need more in realtime), ETWRV_OUT (./runs/compose),
 # ETWRV_IMAGE (etwrv:local), BASE_IMAGE (build argument, default python:3.11-slim).
 
 x-etwrv: &etwrv
@@ -96,6 +97,7 @@ services:
     command: ["etwrv-controller", "--trigger", "${ETWRV_TRIGGER:-timer}",
               "--controller", "${ETWRV_CONTROLLER:-fwnn}",
               "--config", "/runs/controller_config.json", "--exit-on-safe",
+              "--sensor-timeout-cycles", "${ETWRV_SENSOR_TIMEOUT_CYCLES:-3}",
               "--stats-out", "/runs/controller_stats.json",
               "--trace-out", "/runs/controller_trace.csv"]
     # Real-time set-up (SCHED_FIFO, mlockall): root in the container with these capabilities
