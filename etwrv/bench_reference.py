@@ -5,7 +5,7 @@ preallocation discipline: the FWNN of eq 9 on arrays (W: n, c and ω: n×m), the
 derivatives of eq 19, the adaptation laws of eqs 25/44 with projection, the posture/speed law
 (eqs 28, 30, 34) and yaw law (eqs 11, 13) with the same boundary layer, dead zone and
 speed-integral hold as firmware_py.control, the same complementary-filter estimator and the
-mixer of eq 5. It
+mixer of eq 5, and the same feasible speed reference. It
 uses the same ControlConfig, so it computes the same torques (to rounding) as the float
 backend — tests/test_bench.py checks that — and the timing comparison is like for like.
 
@@ -87,6 +87,8 @@ class NumpyReferenceStep:
         self.last = np.zeros(2)  # speed, pitch rate
         self.started = False
         self.v_ref = 0.0
+        self.ramp = 0.0
+        self.flat = np.zeros(3)  # p*, ṗ*, p̈* of the feasible reference
 
     def update(self, m: Measurements, cmd: Commands, dt: float, out: TorqueOutput) -> None:
         c = self.cfg
@@ -119,15 +121,28 @@ class NumpyReferenceStep:
         self.state[2] += yaw_rate * dt
         # Speed reference and posture law (eqs 28, 30, 34, 44).
         target = np.clip(cmd.speed_cmd_m_s, -c.speed_cmd_limit_m_s, c.speed_cmd_limit_m_s)
-        self.v_ref += np.clip(target - self.v_ref, -c.accel_limit_m_s2 * dt,
-                              c.accel_limit_m_s2 * dt)
+        self.ramp += np.clip(target - self.ramp, -c.accel_limit_m_s2 * dt, c.accel_limit_m_s2 * dt)
+        w_f = c.ref_filter_rad_s
+        if w_f > 0.0:  # flat output p*, ṗ*, p̈* through (s/w + 1)⁻³ (explicit Euler)
+            p, pd, pdd = self.flat
+            jerk = w_f**3 * (self.ramp - p) - 3 * w_f**2 * pd - 3 * w_f * pdd
+            self.flat += dt * np.array([pd, pdd, jerk])
+            th_ref, w_ref = self.flat[1:] / c.ref_accel_per_lean_m_s2_rad
+            self.v_ref = self.flat[0] - c.ref_flat_rate_gain_m_rad * w_ref
+            moving = (self.ramp != target
+                      or abs(target - self.flat[0]) > c.ref_settled_m_s)
+        else:
+            th_ref = w_ref = 0.0
+            self.v_ref = self.ramp
+            moving = self.ramp != target
         v_e = speed - self.v_ref
-        hold = (c.hold_integral_while_ramping and self.v_ref != target
+        hold = (c.hold_integral_while_ramping and moving
                 and abs(v_e) <= c.ramp_integral_threshold_m_s)  # anti-windup during a ramp
         if not hold:
             self.integral = np.clip(self.integral + v_e * dt, -c.speed_integral_limit_m,
                                     c.speed_integral_limit_m)
-        S = c.r1 * (rate + c.kp2 * th) + c.r2 * (v_e + c.speed_integral_gain * self.integral)
+        S = (c.r1 * (rate - w_ref + c.kp2 * (th - th_ref))
+             + c.r2 * (v_e + c.speed_integral_gain * self.integral))
         f_hat = self.posture.evaluate(np.array([th, rate, speed, self.v_ref]))
         phi_b = c.posture_boundary_layer
         c_p = f_hat + (self.g_p + c.k5_nm) * np.clip(S / phi_b, -1, 1) + c.k6_nm_s_rad * S
@@ -136,7 +151,8 @@ class NumpyReferenceStep:
         self.g_p = min(self.g_p + dt * c.posture_rate_g * abs(e), c.g_bound_nm)
         # Yaw law (eqs 11, 13, 25).
         yaw_err = self.state[2] - cmd.yaw_ref_rad
-        s_y = yaw_rate + np.clip(c.ky * yaw_err, -c.yaw_rate_limit_rad_s, c.yaw_rate_limit_rad_s)
+        w_lim = c.yaw_rate_limit_rad_s
+        s_y = yaw_rate + np.clip(c.ky * yaw_err, -w_lim, w_lim)
         f6 = self.yaw_net.evaluate(np.array([yaw_err, yaw_rate]))
         phi_y = c.yaw_boundary_layer
         c_y = -f6 - (c.k1_nm + self.g_y) * np.clip(s_y / phi_y, -1, 1) - c.k2_nm_s_rad * s_y

@@ -30,9 +30,16 @@ class ControlConfig:
     torque_limit_nm: float = 50.0  # per wheel
     fall_limit_rad: float = math.radians(30.0)
     speed_cmd_limit_m_s: float = 3.0
-    accel_limit_m_s2: float = 0.45  # speed-reference shaping (all controllers)
+    accel_limit_m_s2: float = 0.33  # speed-reference shaping (all controllers)
+    # Feasible reference (control.md §4): the flat output p = v + κ·ω_p follows the rate-limited
+    # command through a critically damped third-order filter (bandwidth below); θ*, ω*_p and v*
+    # follow from it through the nominal model (k_a, κ). 0 = plain ramp, θ* = ω* = 0.
+    ref_filter_rad_s: float = 5.0
+    ref_accel_per_lean_m_s2_rad: float = 8.04  # k_a: ṗ = k_a·(θ_p − θ_static)
+    ref_flat_rate_gain_m_rad: float = 1.129  # κ = −B2/B4
+    ref_settled_m_s: float = 0.01  # the reference counts as moving until |target − p*| ≤ this
     hold_integral_while_ramping: int = 1  # 1: ∫v_e held while v* ramps (anti-windup), 0: never
-    ramp_integral_threshold_m_s: float = 0.4  # ... unless |v − v*| exceeds this
+    ramp_integral_threshold_m_s: float = 0.12  # ... unless |v − v*| exceeds this
     # Estimator.
     tilt_time_constant_s: float = 0.8  # complementary filter crossover
     accel_filter_time_constant_s: float = 0.03  # v̇ and ω̇_p used to correct the accelerometer
@@ -95,7 +102,7 @@ class ControlConfig:
             "posture_boundary_layer", "yaw_boundary_layer", "ky", "k6_nm_s_rad",
             "k2_nm_s_rad", "weight_bound_nm", "center_bound", "dilation_min", "dilation_max",
             "accel_limit_m_s2", "speed_cmd_limit_m_s", "gyro_saturation_rad_s",
-            "yaw_rate_limit_rad_s",
+            "yaw_rate_limit_rad_s", "ref_accel_per_lean_m_s2_rad",
         )
         for name in positive:
             if getattr(self, name) <= 0.0:
@@ -105,6 +112,7 @@ class ControlConfig:
             "posture_rate_w", "posture_rate_c", "posture_rate_omega", "posture_rate_g",
             "yaw_rate_w", "yaw_rate_c", "yaw_rate_omega", "yaw_rate_g", "g_bound_nm",
             "init_center_spread", "adapt_dead_zone", "ramp_integral_threshold_m_s",
+            "ref_filter_rad_s", "ref_flat_rate_gain_m_rad", "ref_settled_m_s",
         )
         for name in non_negative:
             if getattr(self, name) < 0.0:

@@ -63,15 +63,18 @@ class PostureLaw:
 
     def update(self, pitch_rad: float, pitch_rate_rad_s: float, speed_m_s: float,
                speed_ref_m_s: float, dt_s: float, adapt: bool = True,
-               integrate: bool = True) -> float:
+               integrate: bool = True, pitch_ref_rad: float = 0.0,
+               pitch_rate_ref_rad_s: float = 0.0) -> float:
         """C_θ [N·m] for one cycle; adapts the network and ĝ unless adapt is False; the speed
-        integral holds while integrate is False (reference still ramping)."""
+        integral holds while integrate is False (reference still ramping); the pitch references
+        are the reference trajectory's lean and lean rate beyond the static lean."""
         c = self.cfg
         v_e = speed_m_s - speed_ref_m_s
         z = self.speed_integral_m + (v_e * dt_s if integrate else 0.0)
         lim = c.speed_integral_limit_m
         self.speed_integral_m = -lim if z < -lim else (lim if z > lim else z)
-        s = c.r1 * (pitch_rate_rad_s + c.kp2 * pitch_rad) + c.r2 * (
+        s = c.r1 * (pitch_rate_rad_s - pitch_rate_ref_rad_s + c.kp2 * (pitch_rad - pitch_ref_rad)
+                    ) + c.r2 * (
             v_e + c.speed_integral_gain * self.speed_integral_m
         )
         self.surface = s
@@ -149,16 +152,18 @@ class LqrPostureLaw:
 
     def update(self, pitch_rad: float, pitch_rate_rad_s: float, speed_m_s: float,
                speed_ref_m_s: float, dt_s: float, adapt: bool = True,
-               integrate: bool = True) -> float:
-        """C_θ [N·m] for one cycle (adapt is ignored; integral held while not integrate)."""
+               integrate: bool = True, pitch_ref_rad: float = 0.0,
+               pitch_rate_ref_rad_s: float = 0.0) -> float:
+        """C_θ [N·m] for one cycle (adapt is ignored; integral held while not integrate;
+        pitch references as for PostureLaw)."""
         c = self.cfg
         k = c.lqr_posture_gains
         v_e = speed_m_s - speed_ref_m_s
         z = self.speed_integral_m + (v_e * dt_s if integrate else 0.0)
         lim = c.speed_integral_limit_m
         self.speed_integral_m = -lim if z < -lim else (lim if z > lim else z)
-        return -(k[0] * self.speed_integral_m + k[1] * v_e + k[2] * pitch_rad
-                 + k[3] * pitch_rate_rad_s)
+        return -(k[0] * self.speed_integral_m + k[1] * v_e + k[2] * (pitch_rad - pitch_ref_rad)
+                 + k[3] * (pitch_rate_rad_s - pitch_rate_ref_rad_s))
 
 
 class LqrYawLaw:

@@ -54,6 +54,12 @@ class ControlStep:
             self.posture = PostureLaw(self.config, basis)
             self.yaw = YawLaw(self.config, basis)
         self.speed_ref_m_s = 0.0
+        self.ramp_ref_m_s = 0.0
+        self.flat_ref_m_s = 0.0
+        self.flat_rate_ref_m_s2 = 0.0
+        self.accel_ref_m_s3 = 0.0
+        self.pitch_ref_rad = 0.0
+        self.pitch_rate_ref_rad_s = 0.0
         self.yaw_err_rad = 0.0
         self.torque_pitch_nm = 0.0
         self.torque_yaw_nm = 0.0
@@ -83,6 +89,12 @@ class ControlStep:
         self.posture.reset()
         self.yaw.reset()
         self.speed_ref_m_s = 0.0
+        self.ramp_ref_m_s = 0.0
+        self.flat_ref_m_s = 0.0
+        self.flat_rate_ref_m_s2 = 0.0
+        self.accel_ref_m_s3 = 0.0
+        self.pitch_ref_rad = 0.0
+        self.pitch_rate_ref_rad_s = 0.0
         self.yaw_err_rad = 0.0
         self.torque_pitch_nm = 0.0
         self.torque_yaw_nm = 0.0
@@ -96,6 +108,38 @@ class ControlStep:
         if meas.all_finite() and math.isfinite(dt_s) and dt_s > 0.0:
             self.estimator.update(meas, dt_s)
             self.estimator.yaw_rad = 0.0
+
+    def _shape_reference(self, target: float, dt_s: float) -> bool:
+        """Advance the reference one cycle; True while it is still moving.
+
+        r → target at ≤ accel_limit (rate limit). Plain mode (ref_filter = 0): v* = r,
+        θ* = ω* = 0. Otherwise the flat output p* (p = v + κ·ω_p has no non-minimum-phase
+        response: ṗ = k_a·(θ − θ_static)) follows r through (s/w + 1)⁻³, so ṗ*, p̈*, p⃛* are
+        continuous and p̈* ≤ accel_limit without overshoot; then θ* = p̈*/k_a, ω* = p⃛*/k_a
+        and v* = p* − κ·ω* (the wheel motion that the lean changes need)."""
+        c = self.config
+        step = c.accel_limit_m_s2 * dt_s
+        delta = target - self.ramp_ref_m_s
+        delta = -step if delta < -step else (step if delta > step else delta)
+        r = self.ramp_ref_m_s + delta
+        self.ramp_ref_m_s = r
+        w = c.ref_filter_rad_s
+        if w <= 0.0:
+            self.speed_ref_m_s = r
+            return r != target
+        # p⃛ = w³·(r − p) − 3w²·ṗ − 3w·p̈, nested so that no factor exceeds w (fixed point)
+        jerk = w * (w * (w * (r - self.flat_ref_m_s) - 3.0 * self.flat_rate_ref_m_s2)
+                    - 3.0 * self.accel_ref_m_s3)
+        self.flat_ref_m_s += self.flat_rate_ref_m_s2 * dt_s
+        self.flat_rate_ref_m_s2 += self.accel_ref_m_s3 * dt_s
+        self.accel_ref_m_s3 += jerk * dt_s
+        inv_ka = 1.0 / c.ref_accel_per_lean_m_s2_rad
+        self.pitch_ref_rad = self.flat_rate_ref_m_s2 * inv_ka
+        self.pitch_rate_ref_rad_s = self.accel_ref_m_s3 * inv_ka
+        self.speed_ref_m_s = self.flat_ref_m_s - c.ref_flat_rate_gain_m_rad * (
+            self.pitch_rate_ref_rad_s)
+        gap = target - self.flat_ref_m_s
+        return r != target or gap > c.ref_settled_m_s or gap < -c.ref_settled_m_s
 
     @staticmethod
     def _zero(out: TorqueOutput, fault: int) -> None:
@@ -125,21 +169,18 @@ class ControlStep:
             self.fault = FAULT_FALL
             self._zero(out, self.fault)
             return
-        # Speed reference shaping (rate limit), same for every controller.
+        # Speed reference shaping, the same for every controller.
         lim = c.speed_cmd_limit_m_s
         target = cmd.speed_cmd_m_s
         target = -lim if target < -lim else (lim if target > lim else target)
-        step = c.accel_limit_m_s2 * dt_s
-        delta = target - self.speed_ref_m_s
-        delta = -step if delta < -step else (step if delta > step else delta)
-        self.speed_ref_m_s += delta
+        ramping = self._shape_reference(target, dt_s)
         self.yaw_err_rad = est.yaw_rad - cmd.yaw_ref_rad
-        ramping = self.speed_ref_m_s != target
         far = abs(est.speed_m_s - self.speed_ref_m_s) > c.ramp_integral_threshold_m_s
         integrate = not (c.hold_integral_while_ramping and ramping and not far)
         c_pitch = self.posture.update(
             est.pitch_rad, est.pitch_rate_rad_s, est.speed_m_s, self.speed_ref_m_s, dt_s,
-            integrate=integrate,
+            integrate=integrate, pitch_ref_rad=self.pitch_ref_rad,
+            pitch_rate_ref_rad_s=self.pitch_rate_ref_rad_s,
         )
         c_yaw = self.yaw.update(self.yaw_err_rad, est.yaw_rate_rad_s, dt_s)
         fault = FAULT_NONE

@@ -76,14 +76,16 @@ class FixedPostureLaw:
         self.f_hat = 0
 
     def update(self, pitch: int, pitch_rate: int, speed: int, speed_ref: int, dt: int,
-               adapt: bool = True, integrate: bool = True) -> int:
+               adapt: bool = True, integrate: bool = True, pitch_ref: int = 0,
+               pitch_rate_ref: int = 0) -> int:
         """C_θ for one cycle; adapts the network and ĝ unless adapt is False; the speed
-        integral holds while integrate is False (reference still ramping)."""
+        integral holds while integrate is False (reference still ramping); pitch_ref and
+        pitch_rate_ref are the reference trajectory's lean and lean rate."""
         v_e = sub(speed, speed_ref)
         lim = self.int_limit
         if integrate:
             self.speed_integral = clamp(add(self.speed_integral, mul24(v_e, dt)), -lim, lim)
-        s1 = add(pitch_rate, mul24(pitch, self.kp2))
+        s1 = add(sub(pitch_rate, pitch_rate_ref), mul24(sub(pitch, pitch_ref), self.kp2))
         s2 = add(v_e, mul24(self.speed_integral, self.k_i))
         s = add(mul24(s1, self.r1), mul24(s2, self.r2))
         self.surface = s
@@ -172,15 +174,18 @@ class FixedLqrPostureLaw:
         self.speed_integral = 0
 
     def update(self, pitch: int, pitch_rate: int, speed: int, speed_ref: int, dt: int,
-               adapt: bool = True, integrate: bool = True) -> int:
-        """C_θ for one cycle (adapt is ignored; integral held while not integrate)."""
+               adapt: bool = True, integrate: bool = True, pitch_ref: int = 0,
+               pitch_rate_ref: int = 0) -> int:
+        """C_θ for one cycle (adapt is ignored; integral held while not integrate; pitch
+        references as for FixedPostureLaw)."""
         k = self.k
         v_e = sub(speed, speed_ref)
         lim = self.int_limit
         if integrate:
             self.speed_integral = clamp(add(self.speed_integral, mul24(v_e, dt)), -lim, lim)
         acc = add(add(mul24(k[0], self.speed_integral), mul24(k[1], v_e)),
-                  add(mul24(k[2], pitch), mul24(k[3], pitch_rate)))
+                  add(mul24(k[2], sub(pitch, pitch_ref)), mul24(k[3], sub(pitch_rate,
+                                                                          pitch_rate_ref))))
         return -acc
 
 

@@ -24,6 +24,7 @@ from firmware_py.fixed.qmath import (
     ONE24,
     Q_MAX,
     Q_MIN,
+    add,
     check_fits,
     clamp,
     mul24,
@@ -42,6 +43,7 @@ from firmware_py.signals import (
 _SCALE24 = float(ONE24)
 _INV16 = 1.0 / ONE16
 _INV24 = 1.0 / ONE24
+_THREE24 = 3 * ONE24
 
 
 def _q24(x: float) -> int:
@@ -80,10 +82,21 @@ class FixedControlStep:
         self.fall_limit = check_fits("fall_limit_rad", c.fall_limit_rad, FRAC24)
         self.speed_cmd_limit = check_fits("speed_cmd_limit_m_s", c.speed_cmd_limit_m_s, FRAC24)
         self.accel_limit = check_fits("accel_limit_m_s2", c.accel_limit_m_s2, FRAC24)
+        self.ref_w = check_fits("ref_filter_rad_s", c.ref_filter_rad_s, FRAC24)
+        self.inv_ka = check_fits("ref_accel_per_lean_m_s2_rad",
+                                 1.0 / c.ref_accel_per_lean_m_s2_rad, FRAC24)
+        self.kappa = check_fits("ref_flat_rate_gain_m_rad", c.ref_flat_rate_gain_m_rad, FRAC24)
+        self.ref_settled = check_fits("ref_settled_m_s", c.ref_settled_m_s, FRAC24)
         self.hold_integral = bool(c.hold_integral_while_ramping)
         self.ramp_threshold = check_fits("ramp_integral_threshold_m_s",
                                          c.ramp_integral_threshold_m_s, FRAC24)
         self.speed_ref = 0
+        self.ramp_ref = 0
+        self.flat_ref = 0
+        self.flat_rate_ref = 0
+        self.accel_ref = 0
+        self.pitch_ref = 0
+        self.pitch_rate_ref = 0
         self.yaw_err = 0
         self.torque_pitch = 0
         self.torque_yaw = 0
@@ -127,6 +140,12 @@ class FixedControlStep:
         self.posture.reset()
         self.yaw.reset()
         self.speed_ref = 0
+        self.ramp_ref = 0
+        self.flat_ref = 0
+        self.flat_rate_ref = 0
+        self.accel_ref = 0
+        self.pitch_ref = 0
+        self.pitch_rate_ref = 0
         self.yaw_err = 0
         self.torque_pitch = 0
         self.torque_yaw = 0
@@ -148,6 +167,28 @@ class FixedControlStep:
             if dt > 0:
                 self._estimate(meas, dt)
                 self.estimator.yaw = 0
+
+    def _shape_reference(self, target: int, dt: int) -> bool:
+        """ControlStep._shape_reference in Q8.24: rate limit, then the flat output through
+        (s/w + 1)⁻³ (explicit Euler, nested so that no factor exceeds w) and θ*, ω*, v*."""
+        step = mul24(self.accel_limit, dt)
+        # |ramp_ref| ≤ lim after the clamp: the sum cannot overflow.
+        r = self.ramp_ref + clamp(sub(target, self.ramp_ref), -step, step)
+        self.ramp_ref = r
+        w = self.ref_w
+        if w <= 0:
+            self.speed_ref = r
+            return r != target
+        inner = sub(mul24(w, sub(r, self.flat_ref)), mul24(_THREE24, self.flat_rate_ref))
+        jerk = mul24(w, sub(mul24(w, inner), mul24(_THREE24, self.accel_ref)))
+        self.flat_ref = add(self.flat_ref, mul24(self.flat_rate_ref, dt))
+        self.flat_rate_ref = add(self.flat_rate_ref, mul24(self.accel_ref, dt))
+        self.accel_ref = add(self.accel_ref, mul24(jerk, dt))
+        self.pitch_ref = mul24(self.flat_rate_ref, self.inv_ka)
+        self.pitch_rate_ref = mul24(self.accel_ref, self.inv_ka)
+        self.speed_ref = sub(self.flat_ref, mul24(self.kappa, self.pitch_rate_ref))
+        gap = sub(target, self.flat_ref)
+        return r != target or gap > self.ref_settled or gap < -self.ref_settled
 
     @staticmethod
     def _zero(out: TorqueOutput, fault: int) -> None:
@@ -179,16 +220,14 @@ class FixedControlStep:
             return
         lim = self.speed_cmd_limit
         target = clamp(_q24(cmd.speed_cmd_m_s), -lim, lim)
-        step = mul24(self.accel_limit, dt)
-        # |speed_ref| ≤ lim after the clamp: the sum cannot overflow.
-        self.speed_ref = self.speed_ref + clamp(sub(target, self.speed_ref), -step, step)
+        ramping = self._shape_reference(target, dt)
         self.yaw_err = sub(est.yaw, _q24(cmd.yaw_ref_rad))
-        ramping = self.speed_ref != target
         v_err = sub(est.speed, self.speed_ref)
         far = v_err > self.ramp_threshold or v_err < -self.ramp_threshold
         integrate = not (self.hold_integral and ramping and not far)
         c_pitch = self.posture.update(pitch, est.pitch_rate, est.speed, self.speed_ref, dt,
-                                      integrate=integrate)
+                                      integrate=integrate, pitch_ref=self.pitch_ref,
+                                      pitch_rate_ref=self.pitch_rate_ref)
         c_yaw = self.yaw.update(self.yaw_err, est.yaw_rate, dt)
         fault = FAULT_NONE
         t_max = self.t_max
