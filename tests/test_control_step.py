@@ -104,3 +104,37 @@ def test_update_allocates_nothing_per_cycle() -> None:
     grown = sum(s.size_diff for s in after.compare_to(before, "filename")
                 if "firmware_py" in str(s.traceback))
     assert grown < 1024
+
+
+def test_feasible_reference_is_smooth_bounded_and_ends_at_the_command() -> None:
+    """The speed reference (docs/control.md §4): the flat output p* reaches the command without
+    overshoot, p̈* (the lean reference times k_a) never exceeds the acceleration limit, v* =
+    p* − κ·ω*, and the reference stops moving; the fixed backend follows the same profile."""
+    from firmware_py.fixed.qmath import FRAC24, to_float, to_q
+    from firmware_py.fixed.step import FixedControlStep
+
+    cfg = ControlConfig()
+    step = ControlStep(cfg)
+    fixed = FixedControlStep(cfg)
+    dt = 0.002
+    dt_q = to_q(dt, FRAC24)
+    target_q = to_q(0.8, FRAC24)
+    moving = True
+    peak_lean = 0.0
+    for k in range(3000):
+        moving = step._shape_reference(0.8, dt)
+        fixed._shape_reference(target_q, dt_q)
+        assert step.flat_ref_m_s <= 0.8 + 1e-9
+        assert step.flat_rate_ref_m_s2 <= cfg.accel_limit_m_s2 + 1e-9
+        assert step.pitch_ref_rad == pytest.approx(
+            step.flat_rate_ref_m_s2 / cfg.ref_accel_per_lean_m_s2_rad)
+        assert step.speed_ref_m_s == pytest.approx(
+            step.flat_ref_m_s - cfg.ref_flat_rate_gain_m_rad * step.pitch_rate_ref_rad_s)
+        assert to_float(fixed.speed_ref, FRAC24) == pytest.approx(step.speed_ref_m_s, abs=1e-4)
+        assert to_float(fixed.pitch_ref, FRAC24) == pytest.approx(step.pitch_ref_rad, abs=1e-5)
+        peak_lean = max(peak_lean, step.pitch_ref_rad)
+        if k == 100:
+            assert moving
+    assert not moving
+    assert step.speed_ref_m_s == pytest.approx(0.8, abs=cfg.ref_settled_m_s)
+    assert peak_lean > 0.9 * cfg.accel_limit_m_s2 / cfg.ref_accel_per_lean_m_s2_rad

@@ -3,9 +3,10 @@
 Targets (issue 4): balanced; max |pitch| ≤ 10°; speed settle ≤ 3.0 s; speed RMS error ≤ 0.03 m/s;
 yaw settle ≤ 2.0 s; |torque| ≤ 50 N·m; FWNN no worse than FBFN. Where a controller does not
 reach a target, the test asserts what it does reach and docs/control.md (section 7) says so with
-the figure: fig3's max pitch (10.7–10.8°: the f2 = f4 = 0.5 disturbance alone needs a 7.6° static
-lean, and braking within 3 s ≈ 2° more), the LQR's fig3 speed settle (3.14–3.16 s) and the
-FWNN-vs-FBFN yaw comparison (FBFN settles faster: 0.56 s vs 0.69 s).
+the figure: the LQR's fig3 speed settle (3.83 s, the first half-period only) and the FWNN-vs-FBFN
+comparison (FBFN settles the yaw faster, 0.56 s vs 0.69 s; speed RMS equal within scatter).
+fig3's pitch peak meets 10° with almost no margin (9.94–9.99°): f2 = f4 = 0.5 alone need a
+7.6° lean, braking within 3 s about 2° more (tests/test_control_braking_bound.py).
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ def test_fwnn_fig3(case: str) -> None:
     assert m["speed_settle_s_max"] <= 3.0
     assert m["speed_rms_err_m_s"] <= 0.03
     assert m["yaw_settle_s"] <= 2.0
-    assert m["max_abs_pitch_deg"] <= 11.0  # target 10° missed (10.7–10.8°): module docstring
+    assert m["max_abs_pitch_deg"] <= 10.0
 
 
 @pytest.mark.parametrize("case", list(CASES))
@@ -66,6 +67,9 @@ def test_fbfn(scenario: str) -> None:
     _common(m)
     assert m["yaw_settle_s"] <= 2.0
     assert m["speed_rms_err_m_s"] <= 0.03
+    assert m["max_abs_pitch_deg"] <= 10.0
+    if scenario == "fig3":
+        assert m["speed_settle_s_max"] <= 3.0
 
 
 @pytest.mark.parametrize("scenario", ["fig3", "fig4"])
@@ -74,15 +78,17 @@ def test_lqr(scenario: str) -> None:
     _common(m)
     assert m["yaw_settle_s"] <= 2.0
     assert m["speed_rms_err_m_s"] <= 0.03
+    assert m["max_abs_pitch_deg"] <= 10.0
     if scenario == "fig3":
-        assert m["speed_settle_s_max"] <= 3.5  # misses 3.0 (3.2 s measured)
+        assert m["speed_settle_s_max"] <= 4.0  # misses 3.0: 3.83 s after the release
 
 
 def test_fwnn_vs_fbfn() -> None:
     """Same gains and structure, only the basis differs. Speed: equal within run-to-run scatter
-    (either may be lower by a few 0.1 mm/s); yaw: FBFN's weight adaptation shortens its settle
-    (0.66 s → 0.56 s), the FWNN's does not (0.66 s → 0.69 s), so the FWNN is asserted within
-    25 % of the FBFN (target "no worse" missed, docs/control.md section 7)."""
+    (either may be lower by a few 0.1 mm/s; asserted within 25 %); yaw: FBFN's weight
+    adaptation shortens its settle (0.66 s → 0.56 s), the FWNN's does not (0.66 s → 0.69 s),
+    so the FWNN is asserted within 25 % of the FBFN (target "no worse" missed, docs/control.md
+    section 7)."""
     f3, b3 = metrics("fig3", "fwnn"), metrics("fig3", "fbfn")
     assert f3["speed_rms_err_m_s"] <= 1.25 * b3["speed_rms_err_m_s"]
     f4, b4 = metrics("fig4", "fwnn"), metrics("fig4", "fbfn")
