@@ -148,3 +148,45 @@ def test_dockerfile_base_image_is_a_build_argument() -> None:
     arg = lines.index("ARG BASE_IMAGE=python:3.11-slim")
     assert lines[arg + 1] == "FROM ${BASE_IMAGE}"
     assert not any(line.startswith("FROM") for line in lines[:arg])
+
+
+def _compose_run_module() -> Any:
+    """tools/compose_run.py (installed in the image as etwrv-compose-run), imported by path."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("compose_run", REPO / "tools" / "compose_run.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_prepare_writes_what_both_processes_accept(tmp_path: Path) -> None:
+    from firmware_py.__main__ import load_control_config
+    from plant_emulator.scenario_io import load_plan
+
+    compose_run = _compose_run_module()
+    stale = tmp_path / "metrics.json"
+    stale.write_text("{}")
+    written = compose_run.prepare("fig4", "fwnn", tmp_path)
+    assert [p.name for p in written] == ["scenario.json", "controller_config.json"]
+    assert not stale.exists(), "a result of an earlier run was left for the report to read"
+    from etwrv.inprocess import default_control_config
+    from etwrv.scenario import load_scenario
+
+    shipped = load_scenario("fig4")
+    plan = load_plan(tmp_path / "scenario.json")  # what etwrv-emulator --scenario reads
+    assert (plan.name, plan.duration_s, plan.seed) == (shipped.name, shipped.duration_s,
+                                                        shipped.seed)
+    assert plan.vehicle == shipped.vehicle_params()
+    # what etwrv-controller --config reads: the configuration etwrv run would use
+    assert load_control_config(tmp_path / "controller_config.json") == \
+        default_control_config(shipped, "fwnn")
+
+
+def test_report_without_a_run_is_a_clear_error(tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    compose_run = _compose_run_module()
+    compose_run.prepare("fig4", "fwnn", tmp_path)
+    assert compose_run.main(["report", "--out", str(tmp_path)]) == 2
+    assert "controller_stats.json" in capsys.readouterr().err
