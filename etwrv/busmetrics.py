@@ -6,10 +6,14 @@ sends the encoder estimates of both axes, then IMU TX1, TX2, TX3, so TX3 complet
 sample. The sensor-to-torque latency of a cycle is the time from that TX3 to the later of the two
 Set_Input_Torque frames that follow it (before the next TX3), as the recorder's clock saw them.
 
-Bus load is computed from frame lengths with worst-case bit stuffing (standard 11-bit IDs:
-47 + 8·DLC bits, plus ⌊(34 + 8·DLC − 1)/4⌋ stuff bits), at 500 kbit/s and 1 Mbit/s, for the
-frame mix scaled to the control rate (in lockstep the wall-clock rate means nothing for a real
-bus).
+Bus load is computed from frame lengths with worst-case bit stuffing
+(:func:`etwrv_can.busload.frame_bits`), at 500 kbit/s and 1 Mbit/s, for the frame mix scaled to
+the control rate (in lockstep the wall-clock rate means nothing for a real bus).
+
+Torque rate and bus load are taken over the *released* part of the log: from the sensor sample
+that the first Set_Input_Torque answers to the end. Before that the vehicle is on the stand and
+the drives are still being brought up, so no torque is due (counting those samples made a run
+that answered every cycle look like ~280 torque frames/s).
 """
 
 from __future__ import annotations
@@ -21,17 +25,11 @@ from typing import Any
 import can
 import numpy as np
 
+from etwrv_can.busload import frame_bits
 from etwrv_can.dbc import load_database
 
 IMU_TX3_ID = 0x17C
 SET_INPUT_TORQUE = 0x0E
-
-
-def frame_bits_worst_case(dlc: int, extended: bool = False) -> int:
-    """Bits on the wire of one data frame, with worst-case stuffing."""
-    if extended:
-        return 67 + 8 * dlc + (54 + 8 * dlc - 1) // 4
-    return 47 + 8 * dlc + (34 + 8 * dlc - 1) // 4
 
 
 def bus_metrics(
@@ -52,6 +50,9 @@ def bus_metrics(
     sample_t: float | None = None
     seen_left = seen_right = False
     n_samples = 0
+    cum_bits = bits_at_tx3 = bits_at_prev_tx3 = 0
+    first_released: int | None = None  # index (1-based) of the first sample answered by torque
+    bits_before_release = 0
     with can.LogReader(str(log_path)) as reader:
         for msg in reader:
             if msg.is_error_frame:
@@ -61,12 +62,19 @@ def bus_metrics(
             last_t = t
             aid = msg.arbitration_id
             counts[aid] += 1
-            bits[aid] += frame_bits_worst_case(len(msg.data), msg.is_extended_id)
+            n_bits = frame_bits(len(msg.data), msg.is_extended_id, worst_case=True)
+            bits[aid] += n_bits
+            cum_bits += n_bits
             if aid == IMU_TX3_ID:
                 n_samples += 1
+                bits_at_prev_tx3, bits_at_tx3 = bits_at_tx3, cum_bits
                 sample_t = t
                 seen_left = seen_right = False
-            elif sample_t is not None and aid in (left_tq, right_tq):
+            elif aid in (left_tq, right_tq) and first_released is None and n_samples:
+                # The frames of the sample this torque answers came after the previous TX3.
+                first_released = n_samples
+                bits_before_release = bits_at_prev_tx3
+            if aid != IMU_TX3_ID and sample_t is not None and aid in (left_tq, right_tq):
                 if aid == left_tq:
                     seen_left = True
                 else:
@@ -76,7 +84,8 @@ def bus_metrics(
                     sample_t = None
     wall_s = (last_t - first_t) if first_t is not None and last_t is not None else 0.0
     per_cycle = {aid: counts[aid] / n_samples for aid in counts} if n_samples else {}
-    load_bits_s = sum(bits[aid] / n_samples for aid in counts) * control_rate_hz if n_samples else 0
+    released = n_samples - first_released + 1 if first_released is not None else 0
+    load_bits_s = (cum_bits - bits_before_release) / released * control_rate_hz if released else 0.0
     lat = np.array(latencies) * 1e6
     rows = {
         f"0x{aid:03X} {names.get(aid, '?')}": {
@@ -88,12 +97,13 @@ def bus_metrics(
         for aid in sorted(counts)
     }
     torque_rate = {
-        "left": round(per_cycle.get(left_tq, 0.0) * control_rate_hz, 2),
-        "right": round(per_cycle.get(right_tq, 0.0) * control_rate_hz, 2),
+        side: round(counts[aid] / released * control_rate_hz, 2) if released else 0.0
+        for side, aid in (("left", left_tq), ("right", right_tq))
     }
     return {
         "frames_total": int(sum(counts.values())),
         "sensor_samples": n_samples,
+        "released_samples": released,
         "wall_s": round(wall_s, 3),
         "frames_by_id": rows,
         "torque_frames_per_s_at_control_rate": torque_rate,

@@ -10,11 +10,12 @@ import can
 import numpy as np
 import pytest
 
-from etwrv.busmetrics import bus_metrics, frame_bits_worst_case
+from etwrv.busmetrics import bus_metrics
 from etwrv.runfiles import fault_names, join_traces, scenario_document
 from etwrv.scenario import load_scenario
 from etwrv.trace import COLUMNS
 from etwrv.twoprocess import TwoProcessError, run_two_process
+from etwrv_can.busload import frame_bits
 from firmware_py.signals import FAULT_FALL, FAULT_SATURATED
 from plant_emulator.plant_sim import TRACE_COLUMNS
 from plant_emulator.scenario_io import PlanError, load_plan, plan_from_document
@@ -84,8 +85,32 @@ def test_bus_metrics_on_a_known_log(tmp_path: Path) -> None:
     assert m["sensor_samples"] == 50
     assert m["torque_frames_per_s_at_control_rate"] == {"left": 500.0, "right": 500.0}
     assert m["sensor_to_torque_latency_us"]["p50"] == pytest.approx(260.0, abs=1.0)
-    assert m["bus_bits_per_s_at_control_rate"] == pytest.approx(7 * 500 * frame_bits_worst_case(8))
+    bits_8 = frame_bits(8, worst_case=True)
+    assert m["bus_bits_per_s_at_control_rate"] == pytest.approx(7 * 500 * bits_8)
     assert "0x00E Axis0_Set_Input_Torque" in m["frames_by_id"]
+
+
+def test_bus_metrics_count_torque_and_load_from_the_release(tmp_path: Path) -> None:
+    """Samples on the stand (no torque due yet) do not dilute the torque rate or the load."""
+    log = tmp_path / "bus.log"
+    writer = can.Logger(str(log))
+    t = 100.0
+    for k in range(80):
+        frames = [(0x009, 0.0), (0x029, 0.00001), (0x174, 0.00002), (0x178, 0.00003),
+                  (0x17C, 0.00004)]
+        if k >= 30:  # released: both torques answer every sample
+            frames += [(0x00E, 0.00020), (0x02E, 0.00030)]
+        for aid, dt in frames:
+            writer.on_message_received(can.Message(timestamp=t + dt, arbitration_id=aid,
+                                                   data=bytes(8), is_extended_id=False))
+        t += 0.002
+    writer.stop()
+    m = bus_metrics(log, control_rate_hz=500.0)
+    assert m["sensor_samples"] == 80
+    assert m["released_samples"] == 50
+    assert m["torque_frames_per_s_at_control_rate"] == {"left": 500.0, "right": 500.0}
+    bits_8 = frame_bits(8, worst_case=True)
+    assert m["bus_bits_per_s_at_control_rate"] == pytest.approx(7 * 500 * bits_8)
 
 
 def test_a_bus_that_cannot_be_opened_is_a_clear_error(tmp_path: Path) -> None:
