@@ -1,4 +1,9 @@
-"""Plots of runs (matplotlib, Agg backend): one run like the paper's Fig. 3/4, or an overlay."""
+"""Plots of runs (matplotlib, Agg backend): one run like the paper's Fig. 3/4, or an overlay.
+
+matplotlib is the optional ``plot`` extra (``pip install 'etwrv[plot]'``): without it both
+functions write nothing and return False, and the callers say so; metrics and traces do not
+need it.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +13,17 @@ from pathlib import Path
 import numpy as np
 
 from etwrv.trace import Trace
+
+PLOT_MISSING = "plot skipped: matplotlib is not installed (pip install 'etwrv[plot]')"
+
+
+def plotting_available() -> bool:
+    """True when matplotlib can be imported."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def _axes(title: str):  # type: ignore[no-untyped-def]
@@ -28,8 +44,13 @@ def _axes(title: str):  # type: ignore[no-untyped-def]
     return fig, axes, plt
 
 
-def plot_run(trace: Trace, path: str | Path, title: str = "") -> None:
-    """Speed with its command, pitch, yaw error, both wheel torques against time."""
+def plot_run(trace: Trace, path: str | Path, title: str = "") -> bool:
+    """Speed with its command, pitch, yaw error, both wheel torques against time.
+
+    Returns False (and writes nothing) when matplotlib is not installed.
+    """
+    if not plotting_available():
+        return False
     fig, axes, plt = _axes(title)
     t = trace["t_s"]
     axes[0].plot(t, trace["speed_cmd_m_s"], "k--", lw=1, label="command v*")
@@ -45,10 +66,16 @@ def plot_run(trace: Trace, path: str | Path, title: str = "") -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return True
 
 
-def plot_overlay(traces: Mapping[str, Trace], path: str | Path, title: str = "") -> None:
-    """The same four panels with one line per run (e.g. per controller)."""
+def plot_overlay(traces: Mapping[str, Trace], path: str | Path, title: str = "") -> bool:
+    """The same four panels with one line per run (e.g. per controller).
+
+    Returns False (and writes nothing) when matplotlib is not installed.
+    """
+    if not plotting_available():
+        return False
     fig, axes, plt = _axes(title)
     first = True
     for label, trace in traces.items():
@@ -66,3 +93,4 @@ def plot_overlay(traces: Mapping[str, Trace], path: str | Path, title: str = "")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return True

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -44,7 +45,7 @@ def format_table(rows: list[dict[str, Any]]) -> str:
 
 def main(args: argparse.Namespace) -> int:
     """Entry point of `etwrv compare`."""
-    from etwrv.plot import plot_overlay
+    from etwrv.plot import PLOT_MISSING, plot_overlay
 
     scenario = load_scenario(args.scenario)
     out_dir = args.out if args.out is not None else Path("runs") / f"compare-{scenario.name}"
@@ -56,10 +57,12 @@ def main(args: argparse.Namespace) -> int:
         metrics.pop("_wall_time_s", None)
         rows.append(metrics)
         traces[controller] = Trace.read_csv(sub / "trace.csv")
-    plot_overlay(traces, out_dir / "compare.png", title=f"{scenario.name} ({args.mode})")
+    plotted = plot_overlay(traces, out_dir / "compare.png", title=f"{scenario.name} ({args.mode})")
     (out_dir / "compare.json").write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
     print(format_table(rows))
-    print(f"wrote {out_dir}/compare.png, compare.json")
+    if not plotted:
+        print(PLOT_MISSING, file=sys.stderr)
+    print(f"wrote {out_dir}/" + ("compare.png, " if plotted else "") + "compare.json")
     if args.json:
         print(json.dumps(rows))
     return 0

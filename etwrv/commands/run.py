@@ -83,12 +83,17 @@ def main(args: argparse.Namespace) -> int:
     out_dir = args.out if args.out is not None else Path("runs") / scenario.name
     metrics = run_to_dir(scenario, args.mode, args.controller, out_dir, args.backend)
     wall = metrics.pop("_wall_time_s", None)
+    from etwrv.plot import PLOT_MISSING, plotting_available
+
+    plotted = plotting_available()
+    if not plotted:
+        print(PLOT_MISSING, file=sys.stderr)
     if not args.json:
         for key, value in metrics.items():
             print(f"{key:>22}: {value}")
         if wall is not None:
             print(f"{'wall_time_s':>22}: {wall}")
-        print(f"wrote {out_dir}/metrics.json, trace.csv, plot.png")
+        print(f"wrote {out_dir}/metrics.json, trace.csv" + (", plot.png" if plotted else ""))
     else:
         if wall is not None:
             print(f"wall time {wall} s, wrote {out_dir}", file=sys.stderr)
