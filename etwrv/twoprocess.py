@@ -110,6 +110,7 @@ def run_two_process(
     emulator_args: tuple[str, ...] = (),
     timeout_s: float | None = None,
     write_plot: bool = True,
+    backend: str = "float",
 ) -> dict[str, Any]:
     """Run ``scenario`` with both processes; return the metrics (also in OUT/metrics.json)."""
     if mode not in MODES:
@@ -124,7 +125,7 @@ def run_two_process(
     ctrl_cmd = [
         py, "-m", "firmware_py", *bus_args,
         "--trigger", "sync" if mode == "lockstep" else "timer",
-        "--rate-hz", repr(rate), "--controller", controller,
+        "--rate-hz", repr(rate), "--controller", controller, "--backend", backend,
         "--stats-out", str(out / "controller_stats.json"),
         "--trace-out", str(out / "controller_trace.csv"),
         *(["--no-realtime"] if mode == "lockstep" else []),

@@ -14,6 +14,7 @@ from typing import Any
 
 from etwrv_can.link import add_bus_arguments, controller_filters, open_bus_from_args
 from firmware_py.control.config import CONTROLLERS, ControlConfig
+from firmware_py.fixed.select import BACKENDS
 from firmware_py.loop import TRIGGERS, apply_realtime_setup
 from firmware_py.safety import SafetyConfig
 
@@ -30,6 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trigger", choices=TRIGGERS, default="timer")
     p.add_argument("--rate-hz", type=float, default=500.0)
     p.add_argument("--controller", choices=CONTROLLERS, default="fwnn")
+    p.add_argument("--backend", choices=BACKENDS, default="float",
+                   help="control-step arithmetic: float, or fixed (the Q-format twin)")
     p.add_argument("--config", type=Path, default=None,
                    help="ControlConfig as TOML (a [control] table or top level) or JSON")
     p.add_argument("--left-node", type=int, default=0)
@@ -76,7 +79,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         control = load_control_config(args.config)
         config = AppConfig(
             rate_hz=args.rate_hz, trigger=args.trigger, controller=args.controller,
-            control=control,
+            backend=args.backend, control=control,
             safety=SafetyConfig(sensor_timeout_cycles=args.sensor_timeout_cycles,
                                 torque_limit_nm=control.torque_limit_nm,
                                 fall_limit_rad=control.fall_limit_rad,

@@ -29,7 +29,7 @@ import numpy as np
 from etwrv_can.codec import Codec
 from etwrv_can.link import IMU_IDS, RIDER_CMD_ID
 from firmware_py.control.config import ControlConfig
-from firmware_py.control.step import ControlStep
+from firmware_py.fixed.select import make_control_step
 from firmware_py.imu_reader import ImuReader
 from firmware_py.loop import TRIGGER_SYNC, TRIGGER_TIMER, FixedStepLoop
 from firmware_py.odrive_client import OdriveClient, OdriveClientConfig
@@ -61,6 +61,7 @@ class AppConfig:
     rate_hz: float = 500.0
     trigger: str = TRIGGER_TIMER
     controller: str = "fwnn"
+    backend: str = "float"  # control-step arithmetic: "float" or "fixed" (Q-format)
     control: ControlConfig = field(default_factory=ControlConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     left_node: int = 0
@@ -113,7 +114,7 @@ class ControllerApp:
             velocity_limit_turns_s=config.vel_limit_turns_s), self.meas, send)
         self.imu = ImuReader(codec, self.meas)
         self.rider = RiderReader(codec, self.rider_cmd)
-        self.step = ControlStep(config.control, config.controller)
+        self.step = make_control_step(config.control, config.controller, config.backend)
         self.safety = SafetyMonitor(config.safety, self.period_s)
         self.torque_limit_nm = min(config.safety.torque_limit_nm, config.control.torque_limit_nm)
         self._status = StatusTx(codec)
@@ -322,6 +323,7 @@ class ControllerApp:
         return {
             "trigger": self.config.trigger,
             "controller": self.config.controller,
+            "backend": self.config.backend,
             "rate_hz": self.config.rate_hz,
             "loop": self.loop.stats.as_dict(),
             "state": LifeState(self.safety.state).name,

@@ -27,7 +27,7 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--force", action="store_true",
                    help="run even if the bus load exceeds 80 %% (etwrv.bench_busload)")
     p.add_argument("--backend", choices=("float", "fixed"), default="float",
-                   help="control-step arithmetic: float, or fixed (Q-format; in-process only)")
+                   help="control-step arithmetic: float, or fixed (the Q-format twin)")
     p.set_defaults(func=main)
 
 
@@ -55,9 +55,6 @@ def run_to_dir(scenario: Scenario, mode: str, controller: str, out_dir: Path,
     """Dispatch on the mode (lockstep/realtime live in etwrv.twoprocess)."""
     if mode == "inprocess":
         return run_inprocess_to_dir(scenario, controller, out_dir, backend)
-    if backend != "float":
-        raise ValueError(f"--backend {backend} runs with --mode inprocess only "
-                         "(the firmware process uses the float backend)")
     try:
         twoprocess = importlib.import_module("etwrv.twoprocess")
     except ModuleNotFoundError as exc:
@@ -68,7 +65,7 @@ def run_to_dir(scenario: Scenario, mode: str, controller: str, out_dir: Path,
             "use --mode inprocess"
         ) from exc
     metrics: dict[str, Any] = twoprocess.run_two_process(
-        scenario, mode=mode, controller=controller, out_dir=out_dir
+        scenario, mode=mode, controller=controller, out_dir=out_dir, backend=backend
     )
     return metrics
 
