@@ -53,19 +53,7 @@ class ControlStep:
             basis = "mexican_hat" if controller == "fwnn" else "gaussian"
             self.posture = PostureLaw(self.config, basis)
             self.yaw = YawLaw(self.config, basis)
-        self.speed_ref_m_s = 0.0
-        self.ramp_ref_m_s = 0.0
-        self.flat_ref_m_s = 0.0
-        self.flat_rate_ref_m_s2 = 0.0
-        self.accel_ref_m_s3 = 0.0
-        self.pitch_ref_rad = 0.0
-        self.pitch_rate_ref_rad_s = 0.0
-        self.yaw_err_rad = 0.0
-        self.torque_pitch_nm = 0.0
-        self.torque_yaw_nm = 0.0
-        self.fault = FAULT_NONE
-        self.fallen = False
-        self.cycles = 0
+        self._clear_references()
 
     # Read-only estimates for the status frame.
     @property
@@ -88,6 +76,10 @@ class ControlStep:
         self.estimator.reset()
         self.posture.reset()
         self.yaw.reset()
+        self._clear_references()
+
+    def _clear_references(self) -> None:
+        """Zero the shaped references, the last torques, the fault bits and the cycle count."""
         self.speed_ref_m_s = 0.0
         self.ramp_ref_m_s = 0.0
         self.flat_ref_m_s = 0.0

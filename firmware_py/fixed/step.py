@@ -90,19 +90,7 @@ class FixedControlStep:
         self.hold_integral = bool(c.hold_integral_while_ramping)
         self.ramp_threshold = check_fits("ramp_integral_threshold_m_s",
                                          c.ramp_integral_threshold_m_s, FRAC24)
-        self.speed_ref = 0
-        self.ramp_ref = 0
-        self.flat_ref = 0
-        self.flat_rate_ref = 0
-        self.accel_ref = 0
-        self.pitch_ref = 0
-        self.pitch_rate_ref = 0
-        self.yaw_err = 0
-        self.torque_pitch = 0
-        self.torque_yaw = 0
-        self.fault = FAULT_NONE
-        self.fallen = False
-        self.cycles = 0
+        self._clear_references()
 
     @property
     def pitch_rad(self) -> float:
@@ -139,6 +127,10 @@ class FixedControlStep:
         self.estimator.reset()
         self.posture.reset()
         self.yaw.reset()
+        self._clear_references()
+
+    def _clear_references(self) -> None:
+        """Zero the shaped references, the last torques, the fault bits and the cycle count."""
         self.speed_ref = 0
         self.ramp_ref = 0
         self.flat_ref = 0
