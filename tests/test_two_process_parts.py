@@ -123,3 +123,16 @@ def test_a_controller_that_dies_is_a_clear_error(tmp_path: Path) -> None:
     with pytest.raises(TwoProcessError, match="controller exited"):
         run_two_process(load_scenario("fig4"), out_dir=tmp_path,
                         controller_args=("--sensor-timeout-cycles", "0"), timeout_s=60.0)
+
+
+def test_bus_log_format_follows_the_extension(tmp_path: Path) -> None:
+    """`etwrv run --bus-log bus.asc`: python-can picks the writer by extension, and reads it."""
+    from etwrv.cli import main
+
+    assert main(["run", "fig4", "--mode", "lockstep", "--out", str(tmp_path),
+                 "--bus-log", "bus.asc", "--json"]) == 0
+    log = tmp_path / "bus.asc"
+    assert log.read_text(encoding="ascii", errors="replace").startswith("date ")
+    with can.LogReader(str(log)) as reader:
+        torque_ids = {msg.arbitration_id for msg in reader if msg.arbitration_id in (0x00E, 0x02E)}
+    assert torque_ids == {0x00E, 0x02E}

@@ -26,6 +26,10 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--json", action="store_true", help="last stdout line = metrics JSON")
     p.add_argument("--force", action="store_true",
                    help="run even if the bus load exceeds 80 %% (etwrv.bench_busload)")
+    p.add_argument("--bus-log", default="bus.log", metavar="NAME",
+                   help="file name of the bus recording in the run folder (two-process modes); "
+                        "the extension picks python-can's format: .log candump (default), "
+                        ".asc, .blf, .csv, ...")
     p.add_argument("--backend", choices=("float", "fixed"), default="float",
                    help="control-step arithmetic: float, or fixed (the Q-format twin)")
     p.set_defaults(func=main)
@@ -51,7 +55,7 @@ def run_inprocess_to_dir(scenario: Scenario, controller: str, out_dir: Path,
 
 
 def run_to_dir(scenario: Scenario, mode: str, controller: str, out_dir: Path,
-               backend: str = "float") -> dict[str, Any]:
+               backend: str = "float", bus_log: str = "bus.log") -> dict[str, Any]:
     """Dispatch on the mode (lockstep/realtime live in etwrv.twoprocess)."""
     if mode == "inprocess":
         return run_inprocess_to_dir(scenario, controller, out_dir, backend)
@@ -65,7 +69,8 @@ def run_to_dir(scenario: Scenario, mode: str, controller: str, out_dir: Path,
             "use --mode inprocess"
         ) from exc
     metrics: dict[str, Any] = twoprocess.run_two_process(
-        scenario, mode=mode, controller=controller, out_dir=out_dir, backend=backend
+        scenario, mode=mode, controller=controller, out_dir=out_dir, backend=backend,
+        bus_log=bus_log,
     )
     return metrics
 
@@ -78,7 +83,8 @@ def main(args: argparse.Namespace) -> int:
 
         check_bus_load(scenario.control_rate_hz, force=args.force)
     out_dir = args.out if args.out is not None else Path("runs") / scenario.name
-    metrics = run_to_dir(scenario, args.mode, args.controller, out_dir, args.backend)
+    metrics = run_to_dir(scenario, args.mode, args.controller, out_dir, args.backend,
+                         args.bus_log)
     wall = metrics.pop("_wall_time_s", None)
     from etwrv.plot import PLOT_MISSING, plotting_available
 
