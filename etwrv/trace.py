@@ -15,23 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-COLUMNS: tuple[str, ...] = (
-    "t_s",
-    "speed_cmd_m_s",
-    "speed_m_s",
-    "pitch_rad",
-    "pitch_rate_rad_s",
-    "yaw_rad",
-    "yaw_rate_rad_s",
-    "yaw_ref_rad",
-    "yaw_err_rad",
-    "torque_left_nm",
-    "torque_right_nm",
-    "est_pitch_rad",
-    "est_speed_m_s",
-    "est_yaw_rad",
-    "fault",
-)
+from plant_emulator.plant_sim import RUN_COLUMNS
+
+COLUMNS: tuple[str, ...] = RUN_COLUMNS
 _INDEX = {name: i for i, name in enumerate(COLUMNS)}
 
 

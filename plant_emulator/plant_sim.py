@@ -30,8 +30,9 @@ from plant_emulator.scenario_io import PlantPlan
 
 PLANT_SUBSTEPS = 4
 
-# The emulator's own trace: etwrv.trace.COLUMNS, then the monotonic time of the sample.
-TRACE_COLUMNS: tuple[str, ...] = (
+# The columns of a run's trace, written once here (the emulator writes the plant's side of it;
+# etwrv.trace.Trace uses the same tuple for in-process and two-process runs).
+RUN_COLUMNS: tuple[str, ...] = (
     "t_s",
     "speed_cmd_m_s",
     "speed_m_s",
@@ -47,8 +48,9 @@ TRACE_COLUMNS: tuple[str, ...] = (
     "est_speed_m_s",
     "est_yaw_rad",
     "fault",
-    "mono_s",
 )
+# The emulator's own trace: RUN_COLUMNS, then the monotonic time of the sample (for the join).
+TRACE_COLUMNS: tuple[str, ...] = (*RUN_COLUMNS, "mono_s")
 
 
 class PlantSim:
