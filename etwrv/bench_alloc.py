@@ -80,8 +80,9 @@ def _flush_free_lists() -> None:
     to this file, which the filters exclude) and freeing them newest first refills the list
     with floats of this file and returns the reused ones to the allocator.
     """
-    junk = [float(i) + 0.5 for i in range(_FLUSH)]
-    del junk
+    for _ in range(2):  # the second pass also replaces the first pass's reused temporary
+        junk = [float(i) + 0.5 for i in range(_FLUSH)]
+        del junk
     gc.collect()
 
 
@@ -100,6 +101,7 @@ def net_blocks(fn: Callable[[], Any], n: int, warmup: int = 1000,
     try:
         if reset is not None:
             reset()
+        _flush_free_lists()
         for _ in range(warmup):
             fn()
         filters = project_filters()
@@ -109,6 +111,7 @@ def net_blocks(fn: Callable[[], Any], n: int, warmup: int = 1000,
             fn()
         if reset is not None:
             reset()
+            _flush_free_lists()
             for _ in range(warmup):
                 fn()
         _flush_free_lists()

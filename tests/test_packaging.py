@@ -13,6 +13,7 @@ import configparser
 import json
 import os
 import shutil
+import site
 import subprocess
 import sys
 import tomllib
@@ -80,6 +81,7 @@ def venv_bin(built_wheel: Path, tmp_path_factory: pytest.TempPathFactory) -> Ite
     subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", "--without-pip",
                     str(venv)], check=True, timeout=120)
     python = venv / "bin" / "python"
+    _see_our_dependencies(python)
     # The system pip, run by the venv's interpreter, installs into the venv.
     result = subprocess.run(
         [str(python), "-m", "pip", "install", "--no-deps", "--no-index", "--force-reinstall",
@@ -88,6 +90,22 @@ def venv_bin(built_wheel: Path, tmp_path_factory: pytest.TempPathFactory) -> Ite
     )
     assert result.returncode == 0, result.stdout + result.stderr
     yield venv / "bin"
+
+
+def _see_our_dependencies(python: Path) -> None:
+    """When the tests themselves run in a venv (as .ci/run does), --system-site-packages sees
+    only the base interpreter's packages, not that venv's numpy, python-can, cantools, ...:
+    append that venv's site-packages to the fresh venv's path with a .pth file. A plain path
+    entry (not a site dir) does not run the .pth files in it, so the checkout's editable
+    install there stays invisible and the project can only come from the wheel."""
+    if sys.prefix == sys.base_prefix:
+        return
+    ours = [p for p in site.getsitepackages() if Path(p).is_relative_to(sys.prefix)]
+    purelib = subprocess.run(
+        [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        capture_output=True, text=True, check=True, env=_clean_env(), timeout=60,
+    ).stdout.strip()
+    (Path(purelib) / "_etwrv_test_dependencies.pth").write_text("\n".join(ours) + "\n")
 
 
 def _run(argv: list[str], cwd: Path, timeout_s: float = 300) -> subprocess.CompletedProcess[str]:
