@@ -122,7 +122,7 @@ class ControllerApp:
         self.loop = FixedStepLoop(
             recv=bus.recv, on_frame=self.on_frame, on_cycle=self.on_cycle,
             period_s=self.period_s, trigger=config.trigger, sample_ready=self.sample_ready,
-            sync_timeout_s=config.sync_timeout_s,
+            sync_timeout_s=config.sync_timeout_s, on_wait=self.announce,
         )
         # Sample bookkeeping.
         self._imu_seen = 0
@@ -256,6 +256,11 @@ class ControllerApp:
         if self.stop_requested and self.shutdown_done:
             return True
         return cfg.max_runtime_s is not None and mono_s - self._start_mono_s >= cfg.max_runtime_s
+
+    def announce(self, mono_s: float) -> None:
+        """Sync trigger, before the first sample: CTRL_STATUS (INIT, cycle 0) says the
+        controller is on the bus and listening; a lockstep emulator starts its clock on it."""
+        self.send_status(0)
 
     def send_status(self, cycle: int) -> None:
         """Send CTRL_STATUS (state, faults, counters, estimates); never raises."""

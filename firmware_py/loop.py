@@ -16,7 +16,10 @@ logged at most once a second.
 With the ``sync`` trigger one cycle runs per complete sensor sample (``sample_ready()`` turns
 true); this is the lockstep mode, where the emulator is the clock. If no complete sample arrives
 within ``sync_timeout_s`` of wall time, a cycle runs anyway (``sample_ready`` false) so that the
-safety logic sees the missing samples.
+safety logic sees the missing samples. The clock starts with the first complete sample: until
+then no cycle runs (a sample source that has not started is not a sample lost), and
+``on_wait(now_s)``, when given, is called every ``wait_interval_s`` (the controller announces
+itself, so that a lockstep emulator knows it is listening before it publishes sample 0).
 
 Real-time safe: after ``run`` starts, the loop allocates nothing of its own per cycle (the
 garbage collector is frozen and disabled while it runs, when asked).
@@ -130,6 +133,8 @@ class FixedStepLoop:
         clock: Callable[[], float] = time.monotonic,
         overrun_log_interval_s: float = 1.0,
         freeze_gc: bool = True,
+        on_wait: Callable[[float], None] | None = None,
+        wait_interval_s: float = 0.1,
     ) -> None:
         if not (period_s > 0.0 and period_s < 10.0):
             raise ValueError(f"period_s must be in (0, 10) s, got {period_s!r}")
@@ -139,10 +144,14 @@ class FixedStepLoop:
             raise ValueError("the sync trigger needs sample_ready()")
         if not sync_timeout_s > 0.0:
             raise ValueError(f"sync_timeout_s must be > 0, got {sync_timeout_s!r}")
+        if not wait_interval_s > 0.0:
+            raise ValueError(f"wait_interval_s must be > 0, got {wait_interval_s!r}")
         self._recv = recv
         self._on_frame = on_frame
         self._on_cycle = on_cycle
         self._sample_ready = sample_ready
+        self._on_wait = on_wait
+        self.wait_interval_s = float(wait_interval_s)
         self.period_s = float(period_s)
         self.trigger = trigger
         self.sync_timeout_s = float(sync_timeout_s)
@@ -220,6 +229,27 @@ class FixedStepLoop:
                         stats.missed_cycles,
                     )
 
+    def _await_first_sample(self) -> None:
+        """Sync trigger, before the first complete sample: take frames, no cycles, and call
+        ``on_wait`` at once and then every ``wait_interval_s``."""
+        clock = self._clock
+        recv = self._recv
+        on_frame = self._on_frame
+        ready = self._sample_ready
+        assert ready is not None
+        on_wait = self._on_wait
+        interval = self.wait_interval_s
+        next_wait = clock()
+        while not self._stop and not ready():
+            now = clock()
+            if now >= next_wait:
+                if on_wait is not None:
+                    on_wait(now)
+                next_wait = now + interval
+            frame = recv(min(interval, max(0.0, next_wait - now)))
+            if frame is not None:
+                on_frame(frame, clock())
+
     def _run_sync(self) -> None:
         clock = self._clock
         recv = self._recv
@@ -228,6 +258,11 @@ class FixedStepLoop:
         assert ready is not None
         stats = self.stats
         timeout = self.sync_timeout_s
+        if stats.cycles == 0:
+            self._await_first_sample()
+            if not self._stop:  # the first sample is complete: its cycle runs now
+                self._on_cycle(clock(), stats.cycles)
+                stats.cycles += 1
         give_up = clock() + timeout
         while not self._stop:
             now = clock()

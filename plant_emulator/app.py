@@ -3,7 +3,8 @@
 Per sample k (one control period): heartbeats when due (every 100 ms), encoder estimates of both
 axes, IMU TX1–TX3 (TX3 completes the sample), rider command every 20 ms, plant truth every 10 ms.
 
-* ``lockstep``: the emulator is the clock. After publishing sample k it waits for a
+* ``lockstep``: the emulator is the clock, started when the controller is heard (its
+  CTRL_STATUS). After publishing sample k it waits for a
   Set_Input_Torque from both axes (at most ``lockstep_timeout_s``; on the stand a short
   ``stand_step_s``), then integrates one period. A command that does not come is what a real
   drive would see: the setpoint is held and the drive's watchdog (in simulated time) expires.
@@ -29,7 +30,7 @@ from typing import Any
 import can
 
 from etwrv_can.codec import Codec
-from etwrv_can.link import DRIVE_TO_HOST
+from etwrv_can.link import CTRL_STATUS_ID, DRIVE_TO_HOST
 from etwrv_can.odrive import AxisState, Cmd
 from plant_emulator.imu_tx import ImuTx
 from plant_emulator.plant_sim import TRACE_COLUMNS, PlantSim
@@ -227,10 +228,31 @@ class EmulatorApp:
                 return
             self._on_frame(msg)
 
+    def _await_controller(self) -> bool:
+        """Lockstep: hold the clock at sample 0 until the controller is heard on the bus.
+
+        A controller with the sync trigger sends CTRL_STATUS while it waits for its first
+        sample; before that it may not be listening yet, and the samples it missed would make
+        its estimator start elsewhere (a lockstep run would not be repeatable). Bounded by
+        ``stand_timeout_s`` of wall time."""
+        recv = self.bus.recv
+        end = time.monotonic() + self.config.stand_timeout_s
+        while not self.stop_requested:
+            remaining = end - time.monotonic()
+            if remaining <= 0.0:
+                self.end_reason = "no controller on the bus"
+                return False
+            msg = recv(min(remaining, 0.1))
+            if msg is not None and msg.arbitration_id == CTRL_STATUS_ID:
+                return True
+        return False
+
     def run_lockstep(self) -> None:
         """The emulator is the clock (see the module docstring)."""
         cfg = self.config
         missed_in_a_row = 0
+        if not self._await_controller():
+            return
         while not self._done():
             mono = time.monotonic()  # before publishing: the controller's cycle comes after it
             released_now = self._publish()

@@ -250,6 +250,46 @@ class TestUdpMulticast(BusTests):
         assert (a == b).all()  # bit for bit: plant, torques and the joined estimates
 
     @pytest.mark.slow
+    def test_lockstep_emulator_holds_its_clock_until_the_controller_is_heard(
+        self, tmp_path: Path
+    ) -> None:
+        """Emulator first, controller 1.5 s later: no sample goes out before the controller's
+        announcement, then the pair runs; alone, the emulator gives up after stand_timeout_s."""
+        cfg = self.bus_config()
+        args = bus_arguments(cfg)
+        monitor = open_bus(channel=cfg.get("channel"), interface=cfg["interface"],
+                           **{k: v for k, v in cfg.items() if k not in ("interface", "channel")})
+        emu = self.start(["plant_emulator", *args, "--scenario", "fig4", "--mode", "lockstep",
+                          "--out", str(tmp_path)], tmp_path / "emulator.log")
+        ctrl = None
+        try:
+            end = time.monotonic() + 1.5
+            while time.monotonic() < end:
+                msg = monitor.recv(0.1)
+                assert msg is None or msg.arbitration_id not in (0x174, 0x178, 0x17C), \
+                    "the emulator published a sample before the controller was on the bus"
+            ctrl = self.start(["firmware_py", *args, "--trigger", "sync", "--no-realtime"],
+                              tmp_path / "controller.log")
+            self._wait_running(monitor, 20)
+        finally:
+            for p in (emu, ctrl):
+                if p is not None and p.poll() is None:
+                    p.kill()
+                    p.wait()
+        lonely = tmp_path / "alone"
+        emu = self.start(["plant_emulator", *args, "--scenario", "fig4", "--mode", "lockstep",
+                          "--stand-timeout-s", "1", "--out", str(lonely)], tmp_path / "alone.log")
+        try:
+            assert emu.wait(60) == 3, (tmp_path / "alone.log").read_text()
+        finally:
+            if emu.poll() is None:
+                emu.kill()
+                emu.wait()
+            monitor.shutdown()
+        summary = json.loads((lonely / "emulator.json").read_text())
+        assert summary["end_reason"] == "no controller on the bus"
+
+    @pytest.mark.slow
     def test_realtime_run_of_10_s_stays_balanced(self, tmp_path: Path) -> None:
         scenario = load_scenario("fig3")
         import dataclasses

@@ -196,6 +196,41 @@ def test_sync_trigger_runs_once_per_complete_sample_and_on_timeout() -> None:
     assert stats.cycles == 7
 
 
+def test_sync_clock_starts_with_the_first_sample_and_announces_until_then() -> None:
+    """No cycle (and no sync timeout) before the first sample; on_wait every wait_interval_s."""
+    clock = SimClock()
+    first = 100.35  # the sample source starts 0.35 s after the loop
+    frames = [(first + 0.001 * k + 0.0001 * j, (k, j)) for k in range(3) for j in range(3)]
+    bus = FakeBus(clock, frames)
+    parts: list[int] = []
+    waits: list[float] = []
+    cycles: list[tuple[float, int]] = []
+    holder: dict[str, FixedStepLoop] = {}
+
+    def on_frame(frame: object, now_s: float) -> None:
+        assert isinstance(frame, tuple)
+        parts.append(frame[1])
+
+    def on_cycle(now_s: float, cycle: int) -> None:
+        assert len(parts) == 3  # every cycle here has its complete sample
+        cycles.append((now_s, cycle))
+        parts.clear()
+        if cycle == 2:
+            holder["loop"].request_stop()
+
+    loop = FixedStepLoop(
+        recv=bus.recv, on_frame=on_frame, on_cycle=on_cycle, period_s=0.002,
+        trigger=TRIGGER_SYNC, sample_ready=lambda: len(parts) == 3, sync_timeout_s=0.05,
+        clock=clock, freeze_gc=False, on_wait=waits.append, wait_interval_s=0.1,
+    )
+    holder["loop"] = loop
+    stats = loop.run()
+    assert waits == pytest.approx([100.0, 100.1, 100.2, 100.3])
+    assert [c for _, c in cycles] == [0, 1, 2]
+    assert cycles[0][0] == pytest.approx(first + 0.0002)  # at once, on its third frame
+    assert stats.sync_timeouts == 0
+
+
 def test_bad_configuration_is_refused() -> None:
     def nothing(*_: object) -> None:
         return None
