@@ -1,7 +1,7 @@
 """The emulator process: plant + two ODrive axes + IMU + rider on the bus, real time or lockstep.
 
 Per sample k (one control period): heartbeats when due (every 100 ms), encoder estimates of both
-axes, IMU TX1–TX3 (TX3 completes the sample), rider command every 20 ms, plant truth every 10 ms.
+axes, IMU TX1–TX3 (TX3 completes the sample), rider command every 20 ms, plant truth every 50 ms.
 
 * ``lockstep``: the emulator is the clock, started when the controller is heard (its
   CTRL_STATUS). After publishing sample k it waits for a
@@ -43,7 +43,7 @@ MODES = ("realtime", "lockstep")
 _DRIVE_TO_HOST = frozenset(int(c) for c in DRIVE_TO_HOST)
 HEARTBEAT_PERIOD_S = 0.1
 RIDER_PERIOD_S = 0.02
-TRUTH_PERIOD_S = 0.01
+TRUTH_PERIOD_S = 0.05  # a debug frame: 20 Hz keeps it off the control traffic's margin
 MAX_CATCH_UP_S = 0.02  # real time: a stall longer than this pauses the plant
 
 

@@ -102,10 +102,11 @@ def test_reference_computes_the_float_law() -> None:
 def test_bus_load_from_the_dbc_frame_set() -> None:
     frames = configured_frames(500.0)
     per_s = sum(rate for _, rate, _ in frames)
-    assert per_s == pytest.approx(3770.0)  # docs/can.md "Bus budget"
+    assert per_s == pytest.approx(3690.0)  # docs/can.md "Bus budget"
     worst = sum(rate * frame_bits(dlc, worst_case=True) for _, rate, dlc in frames)
     assert configured_bus_load(500.0, 1e6) == pytest.approx(worst / 1e6)
-    assert configured_bus_load(500.0, 1e6, worst_case=False) == pytest.approx(0.41847)
+    assert configured_bus_load(500.0, 1e6) == pytest.approx(0.49815)  # the issue's ≤ 50 %
+    assert configured_bus_load(500.0, 1e6, worst_case=False) == pytest.approx(0.40959)
     assert configured_bus_load(250.0, 1e6) < configured_bus_load(500.0, 1e6)
 
 
