@@ -70,7 +70,10 @@ class WaveletNetwork:
         self.output = 0.0
         self._mu = [0.0] * n_inputs
         self._dmu = [0.0] * n_inputs
-        self._x = [0.0] * n_inputs
+        self._dx = [0.0] * n_inputs
+        self._x_last = [0.0] * n_inputs
+        self._pre = [0.0] * n_inputs
+        self._backwards = range(n_inputs - 1, -1, -1)
         self.reset()
 
     def reset(self) -> None:
@@ -86,70 +89,100 @@ class WaveletNetwork:
 
     def evaluate(self, x: Sequence[float]) -> float:
         """Compute f̂(x), φ and the derivatives ∂φ/∂c, ∂φ/∂ω (stored on the object)."""
-        n_in = self.n_inputs
+        return self.evaluate_adapt(x, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def adapt(self, error: float, dt_s: float, rate_w: float, rate_c: float, rate_w_dil: float
+              ) -> None:
+        """One Euler step of the gradient laws at the point of the last evaluate(), then
+        projection onto the parameter box (evaluate_adapt at that point: the same numbers)."""
+        self.evaluate_adapt(self._x_last, error, dt_s, rate_w, rate_c, rate_w_dil)
+
+    def evaluate_adapt(self, x: Sequence[float], error: float, dt_s: float, rate_w: float,
+                       rate_c: float, rate_w_dil: float) -> float:
+        """f̂(x) at the current parameters (with φ, ∂φ/∂c, ∂φ/∂ω stored), then, unless error is
+        0 (the dead zone), one Euler step of the gradient laws and the projection.
+
+        Node by node: node j's step needs only its own φ_j, derivatives and W_j, so updating it
+        right after it is evaluated gives the same numbers as evaluating every node first. The
+        product over k ≠ i of μ_k is the product before i times the product after i (a forward
+        and a backward pass, 3·n multiplications per node instead of n², and no division, so a
+        membership at its zero is no special case)."""
+        inputs = range(self.n_inputs)
+        backwards = self._backwards
         mu = self._mu
         dmu = self._dmu
-        xs = self._x
-        for i in range(n_in):
-            xs[i] = x[i]
+        dx = self._dx
+        pre = self._pre
+        x_last = self._x_last
+        for i in inputs:
+            x_last[i] = x[i]
         mexican = self.mexican
         exp = math.exp
+        weights = self.weights
+        phi = self.phi
+        adapting = error != 0.0
+        base = dt_s * error
+        step_w = base * rate_w
+        wb = self.weight_bound
+        c_min = self.c_min
+        c_max = self.c_max
+        w_min = self.w_min
+        w_max = self.w_max
         total = 0.0
         for j in range(self.n_nodes):
             cj = self.centers[j]
             wj = self.dilations[j]
-            for i in range(n_in):
-                z = wj[i] * (xs[i] - cj[i])
+            prod = 1.0
+            for i in inputs:
+                d = x[i] - cj[i]
+                dx[i] = d
+                z = wj[i] * d
                 q = z * z
                 e = exp(-q)
                 if mexican:
-                    mu[i] = (1.0 - q) * e
+                    m = (1.0 - q) * e
                     dmu[i] = -2.0 * z * e * (2.0 - q)
                 else:
-                    mu[i] = e
+                    m = e
                     dmu[i] = -2.0 * z * e
-            prod = 1.0
-            for i in range(n_in):
-                prod *= mu[i]
-            self.phi[j] = prod
+                mu[i] = m
+                pre[i] = prod
+                prod *= m
+            phi[j] = prod
+            w_old = weights[j]
+            total += w_old * prod
             dc = self.dphi_dc[j]
             dw = self.dphi_dw[j]
-            for i in range(n_in):
-                others = 1.0
-                for k in range(n_in):
-                    if k != i:
-                        others *= mu[k]
-                g = dmu[i] * others
-                dc[i] = -wj[i] * g
-                dw[i] = (xs[i] - cj[i]) * g
-            total += self.weights[j] * prod
+            post = 1.0
+            if not adapting:
+                for i in backwards:
+                    g = dmu[i] * pre[i] * post
+                    post *= mu[i]
+                    dc[i] = -wj[i] * g
+                    dw[i] = dx[i] * g
+                continue
+            gain = base * w_old
+            gain_c = rate_c * gain
+            gain_d = rate_w_dil * gain
+            for i in backwards:
+                g = dmu[i] * pre[i] * post
+                post *= mu[i]
+                g_c = -wj[i] * g
+                g_w = dx[i] * g
+                dc[i] = g_c
+                dw[i] = g_w
+                v = cj[i] + gain_c * g_c
+                lo = c_min[i]
+                hi = c_max[i]
+                cj[i] = lo if v < lo else (hi if v > hi else v)
+                v = wj[i] + gain_d * g_w
+                lo = w_min[i]
+                hi = w_max[i]
+                wj[i] = lo if v < lo else (hi if v > hi else v)
+            v = w_old + step_w * prod
+            weights[j] = -wb if v < -wb else (wb if v > wb else v)
         self.output = total
         return total
-
-    def adapt(self, error: float, dt_s: float, rate_w: float, rate_c: float, rate_w_dil: float
-              ) -> None:
-        """One Euler step of the gradient laws with the values of the last evaluate(), then
-        projection onto the parameter box."""
-        n_in = self.n_inputs
-        wb = self.weight_bound
-        for j in range(self.n_nodes):
-            wj_old = self.weights[j]
-            gain = dt_s * error * wj_old
-            cj = self.centers[j]
-            dj = self.dilations[j]
-            dc = self.dphi_dc[j]
-            dw = self.dphi_dw[j]
-            for i in range(n_in):
-                c_new = cj[i] + rate_c * gain * dc[i]
-                lo = self.c_min[i]
-                hi = self.c_max[i]
-                cj[i] = lo if c_new < lo else (hi if c_new > hi else c_new)
-                d_new = dj[i] + rate_w_dil * gain * dw[i]
-                lo = self.w_min[i]
-                hi = self.w_max[i]
-                dj[i] = lo if d_new < lo else (hi if d_new > hi else d_new)
-            w_new = wj_old + dt_s * rate_w * error * self.phi[j]
-            self.weights[j] = -wb if w_new < -wb else (wb if w_new > wb else w_new)
 
     def within_bounds(self) -> bool:
         """True when every parameter lies in its box (used by tests and health checks)."""

@@ -83,13 +83,14 @@ class PostureLaw:
         x[1] = pitch_rate_rad_s
         x[2] = speed_m_s
         x[3] = speed_ref_m_s
-        f_hat = self.net.evaluate(x)
-        self.f_hat = f_hat
         phi_b = c.posture_boundary_layer
+        e = _dead_zone(s, c.adapt_dead_zone * phi_b) if adapt else 0.0  # −sgn(Δ)·S, Δ < 0
+        # f̂ at the present parameters, then their adaptation step (one pass, fwnn.py).
+        f_hat = self.net.evaluate_adapt(x, e, dt_s, c.posture_rate_w, c.posture_rate_c,
+                                        c.posture_rate_omega)
+        self.f_hat = f_hat
         torque = f_hat + (self.g_hat + c.k5_nm) * _sat(s / phi_b) + c.k6_nm_s_rad * s
         if adapt:
-            e = _dead_zone(s, c.adapt_dead_zone * phi_b)  # −sgn(Δ)·S, Δ < 0
-            self.net.adapt(e, dt_s, c.posture_rate_w, c.posture_rate_c, c.posture_rate_omega)
             g = self.g_hat + dt_s * c.posture_rate_g * abs(e)
             self.g_hat = g if g < c.g_bound_nm else c.g_bound_nm
         return torque
@@ -128,12 +129,12 @@ class YawLaw:
         x = self._x
         x[0] = yaw_err_rad
         x[1] = yaw_rate_rad_s
-        f_hat = self.net.evaluate(x)
         phi_b = c.yaw_boundary_layer
+        e = _dead_zone(s, c.adapt_dead_zone * phi_b) if adapt else 0.0  # B6·s_y, B6 > 0
+        f_hat = self.net.evaluate_adapt(x, e, dt_s, c.yaw_rate_w, c.yaw_rate_c,
+                                        c.yaw_rate_omega)
         torque = -f_hat - (c.k1_nm + self.g_hat) * _sat(s / phi_b) - c.k2_nm_s_rad * s
         if adapt:
-            e = _dead_zone(s, c.adapt_dead_zone * phi_b)  # B6·s_y, B6 > 0
-            self.net.adapt(e, dt_s, c.yaw_rate_w, c.yaw_rate_c, c.yaw_rate_omega)
             g = self.g_hat + dt_s * c.yaw_rate_g * abs(e)
             self.g_hat = g if g < c.g_bound_nm else c.g_bound_nm
         return torque
