@@ -64,8 +64,9 @@ def input_stream(n: int = STREAM_LEN) -> list[tuple[float, ...]]:
     return rows
 
 
-def step_driver(step: Any) -> tuple[Callable[[], None], Callable[[], None]]:
-    """(one cycle of ``step`` on the next stream row, rewind to the initial state)."""
+def step_driver(step: Any) -> tuple[Callable[[], None], Callable[[], None], list[Any]]:
+    """(one cycle of ``step`` on the next stream row, rewind to the initial state, the objects
+    that hold the state: the step and its input and output slots)."""
     meas, cmd, out = Measurements(), Commands(), TorqueOutput()
     rows = input_stream()
     n = len(rows)
@@ -90,7 +91,7 @@ def step_driver(step: Any) -> tuple[Callable[[], None], Callable[[], None]]:
             step.reset()
         pos[0] = 0
 
-    return one, rewind
+    return one, rewind, [step, meas, cmd, out]
 
 
 def time_per_call_us(fn: Callable[[], None], n: int, warmup: int = 500) -> dict[str, float]:
@@ -131,9 +132,9 @@ def bench_allocations(scale: float = 1.0) -> float:
     """Net project-code blocks per step, the larger of the two backends."""
     worst = 0.0
     for backend, calls in ALLOC_CALLS.items():
-        one, rewind = step_driver(make_control_step(ControlConfig(), "fwnn", backend))
+        one, rewind, roots = step_driver(make_control_step(ControlConfig(), "fwnn", backend))
         n = max(100, int(calls * scale))
-        worst = max(worst, abs(net_blocks(one, n, warmup=200, reset=rewind)) / n)
+        worst = max(worst, abs(net_blocks(one, n, warmup=200, reset=rewind, roots=roots)) / n)
     return worst
 
 

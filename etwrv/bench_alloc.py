@@ -4,10 +4,10 @@
 net number of memory blocks still allocated afterwards whose allocating frame lies in the
 project's packages (firmware_py, etwrv_can, etwrv, plant_emulator). A hot path that keeps
 creating objects of ours (a list, a dict, a message per call) leaves at least one block per
-call, n in all; an allocation-free one leaves 0 up to ``STATE_NOISE_BLOCKS`` (a constant: see
-there). Temporary ints and floats are freed within the call and cancel out.
+call, n in all; an allocation-free one leaves exactly 0 (given ``roots``, the objects holding
+its state: see net_blocks). Temporary ints and floats are freed within the call and cancel out.
 ``process_blocks(fn, n)`` is the same count for the whole interpreter without tracing (cheap
-enough for 10^5 calls of the slow fixed-point backend).
+enough for 10^5 calls of the slow fixed-point backend), within ``STATE_NOISE_BLOCKS``.
 
 ``numpy_use(fn, n, roots)`` proves that no numpy array is created per call, in three parts:
 (1) a profile hook over n calls sees no Python frame executed in numpy's package and no C
@@ -36,34 +36,38 @@ _NUMPY_DIR = str(Path(np.__file__).resolve().parent)
 
 
 def project_filters() -> list[tracemalloc.Filter]:
-    """tracemalloc filters selecting allocations made by the project's own files."""
-    return [tracemalloc.Filter(True, str(ROOT / pkg / "*")) for pkg in PROJECT_PACKAGES]
+    """tracemalloc filters selecting allocations made by the project's own files, this probe
+    excluded (its free-list filler and its walks over the state are not the hot path)."""
+    return [*(tracemalloc.Filter(True, str(ROOT / pkg / "*")) for pkg in PROJECT_PACKAGES),
+            tracemalloc.Filter(False, __file__)]
 
 
-# How far the net block count of an allocation-free hot path can stray from 0 over any number
-# of calls: CPython keeps freed floats on a free list (still "allocated" to tracemalloc, under
-# the line that first made them), and a state value that is a cached small int or a code
-# constant needs no block while a computed one does. Both depend on the values held at the
-# snapshots, not on how many calls ran: at most one block per numeric state value
-# (noise_bound(roots)) plus this headroom. A hot path that keeps one object per call instead
-# leaves n blocks; the tests use n = 10^4 ... 10^5.
+# How far the whole interpreter's block count (process_blocks) strays from 0 over any number
+# of calls of an allocation-free hot path: interpreter-internal caches and the probe's own
+# counters, a few blocks that do not grow with the number of calls (seen: 1-2). A hot path
+# that keeps one object per call leaves n blocks; the tests use n = 10^5. (The traced probe,
+# net_blocks, needs no such margin: it is exactly 0.)
 STATE_NOISE_BLOCKS = 32
 
 
-def noise_bound(roots: Iterable[Any]) -> int:
-    """STATE_NOISE_BLOCKS + the number of int/float values reachable from roots."""
-    return STATE_NOISE_BLOCKS + _walk(roots)[1]
-
-
-def process_blocks(fn: Callable[[], Any], n: int, warmup: int = 1000) -> int:
+def process_blocks(fn: Callable[[], Any], n: int, warmup: int = 1000,
+                   reset: Callable[[], Any] | None = None) -> int:
     """Net change of the interpreter's allocated blocks (sys.getallocatedblocks) over n calls:
-    cheap (no tracing), whole process, same noise bound as net_blocks."""
+    cheap (no tracing), whole process. With ``reset`` both counts are taken after reset + the
+    same warm-up (the same state values, as in net_blocks); free-list entries count as
+    allocated, so the float free list is filled to its limit before each count."""
+    if reset is not None:
+        reset()
     for _ in range(warmup):
         fn()
     _flush_free_lists()
     before = sys.getallocatedblocks()
     for _ in range(n):
         fn()
+    if reset is not None:
+        reset()
+        for _ in range(warmup):
+            fn()
     _flush_free_lists()
     return sys.getallocatedblocks() - before
 
@@ -86,40 +90,72 @@ def _flush_free_lists() -> None:
     gc.collect()
 
 
+def _in_project(filename: str) -> bool:
+    return filename != __file__ and any(filename.startswith(p) for p in _PROJECT_PREFIXES)
+
+
+_PROJECT_PREFIXES = tuple(str(ROOT / pkg) + "/" for pkg in PROJECT_PACKAGES)
+
+
+def _state_value_blocks(roots: Iterable[Any]) -> tuple[int, int]:
+    """(how many of the distinct int/float objects held by ``roots`` were allocated by project
+    code, how many numeric slots ``roots`` hold): the step's numeric state, whose values are
+    replaced (not added to) every cycle."""
+    _, slots, values = _walk(roots)
+    count = 0
+    for value in values.values():
+        tb = tracemalloc.get_object_traceback(value)
+        if tb is not None and any(_in_project(frame.filename) for frame in tb):
+            count += 1
+    return count, slots
+
+
 def net_blocks(fn: Callable[[], Any], n: int, warmup: int = 1000,
-               reset: Callable[[], Any] | None = None) -> int:
+               reset: Callable[[], Any] | None = None, roots: Iterable[Any] = ()) -> int:
     """Net blocks allocated by project code over n calls of fn (0 for an allocation-free fn).
 
-    Tracing starts before the warm-up, so every state value the warm-up replaces is traced in
-    both snapshots. With ``reset`` (back to the initial state, the input stream rewound) the
-    second snapshot is taken after reset + the same warm-up, so both snapshots see the same
-    state values: whether a value is a cached small int or a constant then cannot differ, and
-    anything left over was left by the n measured calls, up to STATE_NOISE_BLOCKS."""
+    Each snapshot counts the live blocks allocated by the project's files, minus the numeric
+    state values reachable from ``roots`` (the step, its inputs and outputs): a state value
+    replaced by a new float is no growth, but whether the new float came fresh from the
+    allocator (a project block) or from CPython's float free list (a block first allocated
+    elsewhere) varies, and that alone moved the count by up to ~30 either way. The float free
+    list itself is refilled with floats of this file before each snapshot. With ``reset``
+    (back to the initial state, the input stream rewound) the second snapshot is taken after
+    reset + the same warm-up, so both see the same state. The correction applies only while the
+    state holds as many numeric slots as before (a state that grows by a value per call is a
+    leak and counts in full). A hot path that keeps one object per call leaves n blocks."""
+    roots = list(roots)
     was_tracing = tracemalloc.is_tracing()
     if not was_tracing:
         tracemalloc.start(1)
     try:
         if reset is not None:
             reset()
-        _flush_free_lists()
         for _ in range(warmup):
             fn()
         filters = project_filters()
         _flush_free_lists()
-        before = tracemalloc.take_snapshot().filter_traces(filters)
+        before = _count(tracemalloc.take_snapshot().filter_traces(filters))
+        state_before, slots_before = _state_value_blocks(roots)
         for _ in range(n):
             fn()
         if reset is not None:
             reset()
-            _flush_free_lists()
             for _ in range(warmup):
                 fn()
         _flush_free_lists()
-        after = tracemalloc.take_snapshot().filter_traces(filters)
+        after = _count(tracemalloc.take_snapshot().filter_traces(filters))
+        state_after, slots_after = _state_value_blocks(roots)
     finally:
         if not was_tracing:
             tracemalloc.stop()
-    return sum(stat.count_diff for stat in after.compare_to(before, "lineno"))
+    if slots_after != slots_before:
+        return after - before  # the state itself grew: no correction, every new value counts
+    return (after - state_after) - (before - state_before)
+
+
+def _count(snapshot: tracemalloc.Snapshot) -> int:
+    return sum(stat.count for stat in snapshot.statistics("filename"))
 
 
 def _numpy_globals(frame: types.FrameType) -> list[str]:
@@ -132,16 +168,20 @@ def _numpy_globals(frame: types.FrameType) -> list[str]:
     return bad
 
 
-def _walk(roots: Iterable[Any], limit: int = 100000) -> tuple[list[str], int]:
-    """(paths of numpy objects, count of int/float values) reachable from roots."""
+def _walk(roots: Iterable[Any], limit: int = 100000
+          ) -> tuple[list[str], int, dict[int, object]]:
+    """(paths of numpy objects, count of int/float values, the distinct int/float objects by
+    id) reachable from roots."""
     seen: set[int] = set()
     stack = [(r, type(r).__name__) for r in roots]
     found: list[str] = []
     numbers = 0
+    values: dict[int, object] = {}
     while stack and len(seen) < limit:
         obj, path = stack.pop()
         if isinstance(obj, int | float):
             numbers += 1
+            values[id(obj)] = obj
             continue
         if id(obj) in seen or isinstance(obj, type | types.ModuleType | types.FunctionType):
             continue
@@ -161,7 +201,7 @@ def _walk(roots: Iterable[Any], limit: int = 100000) -> tuple[list[str], int]:
                 for slot in getattr(cls, "__slots__", ()):
                     if isinstance(slot, str) and hasattr(obj, slot):
                         stack.append((getattr(obj, slot), f"{path}.{slot}"))
-    return found, numbers
+    return found, numbers, values
 
 
 def _reachable_numpy(roots: Iterable[Any]) -> list[str]:
