@@ -233,16 +233,24 @@ class EmulatorApp:
 
         A controller with the sync trigger sends CTRL_STATUS while it waits for its first
         sample; before that it may not be listening yet, and the samples it missed would make
-        its estimator start elsewhere (a lockstep run would not be repeatable). Bounded by
+        its estimator start elsewhere (a lockstep run would not be repeatable). Meanwhile the
+        axes send their heartbeats every 100 ms of wall time, as powered drives do (so that a
+        "drives present" check, e.g. the compose healthcheck, sees them). Bounded by
         ``stand_timeout_s`` of wall time."""
         recv = self.bus.recv
-        end = time.monotonic() + self.config.stand_timeout_s
+        now = time.monotonic()
+        end = now + self.config.stand_timeout_s
+        next_heartbeat = now
         while not self.stop_requested:
-            remaining = end - time.monotonic()
-            if remaining <= 0.0:
+            now = time.monotonic()
+            if now >= end:
                 self.end_reason = "no controller on the bus"
                 return False
-            msg = recv(min(remaining, 0.1))
+            if now >= next_heartbeat:
+                for axis in self.sim.axes:
+                    axis.publish_heartbeat()
+                next_heartbeat = now + HEARTBEAT_PERIOD_S
+            msg = recv(max(0.0, min(end, next_heartbeat) - now))
             if msg is not None and msg.arbitration_id == CTRL_STATUS_ID:
                 return True
         return False

@@ -253,8 +253,9 @@ class TestUdpMulticast(BusTests):
     def test_lockstep_emulator_holds_its_clock_until_the_controller_is_heard(
         self, tmp_path: Path
     ) -> None:
-        """Emulator first, controller 1.5 s later: no sample goes out before the controller's
-        announcement, then the pair runs; alone, the emulator gives up after stand_timeout_s."""
+        """Emulator first, controller 3 s later: heartbeats but no sample go out before the
+        controller's announcement, then the pair runs; alone, the emulator gives up after
+        stand_timeout_s."""
         cfg = self.bus_config()
         args = bus_arguments(cfg)
         monitor = open_bus(channel=cfg.get("channel"), interface=cfg["interface"],
@@ -263,11 +264,14 @@ class TestUdpMulticast(BusTests):
                           "--out", str(tmp_path)], tmp_path / "emulator.log")
         ctrl = None
         try:
-            end = time.monotonic() + 1.5
+            end = time.monotonic() + 3.0
+            heartbeats = 0
             while time.monotonic() < end:
                 msg = monitor.recv(0.1)
                 assert msg is None or msg.arbitration_id not in (0x174, 0x178, 0x17C), \
                     "the emulator published a sample before the controller was on the bus"
+                heartbeats += msg is not None and msg.arbitration_id == 0x001
+            assert heartbeats >= 3  # powered drives heartbeat while they wait (every 100 ms)
             ctrl = self.start(["firmware_py", *args, "--trigger", "sync", "--no-realtime"],
                               tmp_path / "controller.log")
             self._wait_running(monitor, 20)
