@@ -229,27 +229,6 @@ class FixedStepLoop:
                         stats.missed_cycles,
                     )
 
-    def _await_first_sample(self) -> None:
-        """Sync trigger, before the first complete sample: take frames, no cycles, and call
-        ``on_wait`` at once and then every ``wait_interval_s``."""
-        clock = self._clock
-        recv = self._recv
-        on_frame = self._on_frame
-        ready = self._sample_ready
-        assert ready is not None
-        on_wait = self._on_wait
-        interval = self.wait_interval_s
-        next_wait = clock()
-        while not self._stop and not ready():
-            now = clock()
-            if now >= next_wait:
-                if on_wait is not None:
-                    on_wait(now)
-                next_wait = now + interval
-            frame = recv(min(interval, max(0.0, next_wait - now)))
-            if frame is not None:
-                on_frame(frame, clock())
-
     def _run_sync(self) -> None:
         clock = self._clock
         recv = self._recv
@@ -259,8 +238,21 @@ class FixedStepLoop:
         stats = self.stats
         timeout = self.sync_timeout_s
         if stats.cycles == 0:
-            self._await_first_sample()
-            if not self._stop:  # the first sample is complete: its cycle runs now
+            # Before the first complete sample: frames, no cycles, on_wait at once and then
+            # every wait_interval_s; the first sample's cycle runs as soon as it is complete.
+            on_wait = self._on_wait
+            interval = self.wait_interval_s
+            next_wait = clock()
+            while not self._stop and not ready():
+                now = clock()
+                if now >= next_wait:
+                    if on_wait is not None:
+                        on_wait(now)
+                    next_wait = now + interval
+                frame = recv(min(interval, max(0.0, next_wait - now)))
+                if frame is not None:
+                    on_frame(frame, clock())
+            if not self._stop:
                 self._on_cycle(clock(), stats.cycles)
                 stats.cycles += 1
         give_up = clock() + timeout

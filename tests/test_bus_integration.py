@@ -58,6 +58,14 @@ def meets_targets(m: dict[str, Any]) -> None:
             assert m[key] <= limit, (key, m[key])
 
 
+def _kill(*procs: subprocess.Popen[bytes] | None) -> None:
+    """Kill and reap every process of a test that is still running."""
+    for p in procs:
+        if p is not None and p.poll() is None:
+            p.kill()
+            p.wait()
+
+
 class BusTests:
     """The tests; subclasses say which bus."""
 
@@ -180,10 +188,7 @@ class BusTests:
             emu.wait(10)
             assert ctrl.wait(30) == 3, (tmp / "controller.log").read_text()
         finally:
-            for p in (emu, ctrl):
-                if p.poll() is None:
-                    p.kill()
-                    p.wait()
+            _kill(emu, ctrl)
             monitor.shutdown()
         stats = json.loads((tmp / "stats.json").read_text())
         assert stats["state"] == "SAFE"
@@ -200,10 +205,7 @@ class BusTests:
             ctrl.wait(10)
             assert emu.wait(120) == 0, (tmp / "emulator.log").read_text()
         finally:
-            for p in (emu, ctrl):
-                if p.poll() is None:
-                    p.kill()
-                    p.wait()
+            _kill(emu, ctrl)
             monitor.shutdown()
         summary = json.loads((tmp / "emulator.json").read_text())
         assert summary["axis_state"] == ["IDLE", "IDLE"]
@@ -276,19 +278,14 @@ class TestUdpMulticast(BusTests):
                               tmp_path / "controller.log")
             self._wait_running(monitor, 20)
         finally:
-            for p in (emu, ctrl):
-                if p is not None and p.poll() is None:
-                    p.kill()
-                    p.wait()
+            _kill(emu, ctrl)
         lonely = tmp_path / "alone"
         emu = self.start(["plant_emulator", *args, "--scenario", "fig4", "--mode", "lockstep",
                           "--stand-timeout-s", "1", "--out", str(lonely)], tmp_path / "alone.log")
         try:
             assert emu.wait(60) == 3, (tmp_path / "alone.log").read_text()
         finally:
-            if emu.poll() is None:
-                emu.kill()
-                emu.wait()
+            _kill(emu)
             monitor.shutdown()
         summary = json.loads((lonely / "emulator.json").read_text())
         assert summary["end_reason"] == "no controller on the bus"
