@@ -154,15 +154,16 @@ def bench_lockstep(echo_cycles: int = 2000) -> tuple[dict[str, float], dict[str,
 
     scenario = load_scenario("fig4")
     with tempfile.TemporaryDirectory(prefix="etwrv-bench-") as tmp:
+        # No bus recorder: the two processes of the closed loop only, as in the echo.
         metrics = run_two_process(scenario, "lockstep", "fwnn", Path(tmp), progress=False,
-                                  write_plot=False)
-    bus = metrics["bus"]
-    cycles_per_s = bus["sensor_samples"] / bus["wall_s"]
+                                  write_plot=False, bus_log=None)
+    emulator = metrics["processes"]["emulator"]
+    cycles_per_s = emulator["samples"] / emulator["run_wall_s"]
     echo = echo_cycles_per_s(configured_bus() or embedded_bus_config(), echo_cycles)
     summary = {"cycles_per_s": cycles_per_s, "x_realtime": cycles_per_s / RATE_HZ,
                "ratio_to_echo": cycles_per_s / echo}
     return summary, {"echo_cycles_per_s": echo, "balanced": metrics.get("balanced"),
-                     "lockstep_latency_us": bus.get("sensor_to_torque_latency_us")}
+                     "samples": emulator["samples"], "run_wall_s": emulator["run_wall_s"]}
 
 
 def bench_realtime(duration_s: float) -> dict[str, Any]:

@@ -104,7 +104,7 @@ def run_two_process(
     out_dir: str | Path = "runs/latest",
     *,
     progress: bool | None = None,
-    bus_log: str = "bus.log",
+    bus_log: str | None = "bus.log",
     bus_config: dict[str, Any] | None = None,
     controller_args: tuple[str, ...] = (),
     emulator_args: tuple[str, ...] = (),
@@ -112,7 +112,12 @@ def run_two_process(
     write_plot: bool = True,
     backend: str = "float",
 ) -> dict[str, Any]:
-    """Run ``scenario`` with both processes; return the metrics (also in OUT/metrics.json)."""
+    """Run ``scenario`` with both processes; return the metrics (also in OUT/metrics.json).
+
+    ``bus_log=None`` runs without the bus recorder (metrics["bus"] is then None): on a bus
+    where every receiver decodes every frame (udp_multicast), the recorder is a third busy
+    process, and the benchmark measures the closed loop without it.
+    """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     out = Path(out_dir)
@@ -141,8 +146,10 @@ def run_two_process(
     (out / "commands.txt").write_text(" ".join(ctrl_cmd) + "\n" + " ".join(emu_cmd) + "\n")
     show = sys.stderr.isatty() if progress is None else progress
     limit_s = timeout_s if timeout_s is not None else 120.0 + 20.0 * scenario.duration_s
-    recorder = BusRecorder(_open_recorder_bus(config), out / bus_log)
-    recorder.start()
+    recorder = None
+    if bus_log is not None:
+        recorder = BusRecorder(_open_recorder_bus(config), out / bus_log)
+        recorder.start()
     ctrl_log = (out / "controller.log").open("wb")
     emu_log = (out / "emulator.log").open("wb")
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
@@ -164,10 +171,11 @@ def run_two_process(
                 raise TwoProcessError(f"the run did not finish within {limit_s:.0f} s")
             if show and now - last_shown >= 0.5:
                 last_shown = now
-                sim_s = recorder.frames_of(0x17C) / rate
+                done = (f"{recorder.frames_of(0x17C) / rate:6.2f} s simulated (incl. stand)"
+                        if recorder is not None else "running")
                 print(
-                    f"\r{scenario.name} {mode}: {sim_s:6.2f} s simulated "
-                    f"(incl. stand) / {scenario.duration_s:.1f} s, {now - t0:5.1f} s wall",
+                    f"\r{scenario.name} {mode}: {done} / {scenario.duration_s:.1f} s, "
+                    f"{now - t0:5.1f} s wall",
                     end="", file=sys.stderr, flush=True,
                 )
             time.sleep(0.05)
@@ -181,8 +189,9 @@ def run_two_process(
         if emu is not None and emu.poll() is None:
             _stop(emu)
         ctrl_rc = _stop(ctrl)
-        recorder.stop()
-        recorder.close_bus()
+        if recorder is not None:
+            recorder.stop()
+            recorder.close_bus()
         ctrl_log.close()
         emu_log.close()
     wall_s = time.monotonic() - t0
@@ -216,7 +225,7 @@ def _finish(
     mode: str,
     controller: str,
     out: Path,
-    bus_log: str,
+    bus_log: str | None,
     ctrl_rc: int,
     wall_s: float,
     write_plot: bool,
@@ -230,7 +239,8 @@ def _finish(
         trace, scenario, mode, controller,
         deadline_misses=int(stats.get("loop", {}).get("missed_cycles", 0)), faults=faults,
     )
-    metrics["bus"] = bus_metrics(out / bus_log, scenario.control_rate_hz)
+    metrics["bus"] = (bus_metrics(out / bus_log, scenario.control_rate_hz)
+                      if bus_log is not None else None)
     metrics["processes"] = {
         "controller_exit": ctrl_rc,
         "wall_s": round(wall_s, 3),

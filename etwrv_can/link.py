@@ -111,9 +111,16 @@ def _exact(ids: Iterable[int]) -> list[CanFilter]:
 
 
 def controller_filters(node_ids: Iterable[int]) -> list[CanFilter]:
-    """Drive -> host frames of ``node_ids``, the three IMU frames and the rider command."""
-    ids = [n << 5 | cmd for n in node_ids for cmd in DRIVE_TO_HOST]
-    return _exact([*ids, *IMU_IDS, RIDER_CMD_ID])
+    """Drive -> host frames of ``node_ids``, the three IMU frames and the rider command.
+
+    Ordered by rate (IMU and encoder estimates every cycle first): where the interface filters
+    in ``BusABC.recv`` (udp_multicast, virtual), python-can tries them in this order; the kernel
+    (SocketCAN) does not care."""
+    nodes = list(node_ids)
+    estimates = [n << 5 | Cmd.GET_ENCODER_ESTIMATES for n in nodes]
+    rest = [n << 5 | cmd for n in nodes for cmd in DRIVE_TO_HOST
+            if cmd != Cmd.GET_ENCODER_ESTIMATES]
+    return _exact([*IMU_IDS, *estimates, RIDER_CMD_ID, *rest])
 
 
 def emulator_filters(node_ids: Iterable[int]) -> list[CanFilter]:

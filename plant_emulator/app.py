@@ -116,6 +116,7 @@ class EmulatorApp:
         self.tx_errors = 0
         self.end_reason = ""
         self.stop_requested = False
+        self.run_wall_s: float | None = None  # first sample to the last (lockstep: its speed)
 
     # ------------------------------------------------------------------ bus
     def _send(self, msg: can.Message) -> None:
@@ -261,6 +262,7 @@ class EmulatorApp:
         missed_in_a_row = 0
         if not self._await_controller():
             return
+        start_s = time.monotonic()
         while not self._done():
             mono = time.monotonic()  # before publishing: the controller's cycle comes after it
             released_now = self._publish()
@@ -284,13 +286,14 @@ class EmulatorApp:
                 self._quiet(cfg.stand_step_s)
             self._drain()
             self._finish_sample(mono)
+        self.run_wall_s = time.monotonic() - start_s
 
     def run_realtime(self) -> None:
         """Physics on its own clock, torque applied as it arrives."""
         recv = self.bus.recv
         clock = time.monotonic
         period = self.dt_s
-        next_deadline = clock()
+        next_deadline = start_s = clock()
         while not self._done():
             mono = clock()
             self._publish()
@@ -315,6 +318,7 @@ class EmulatorApp:
                     next_deadline = clock()
                     self.stalls += 1
             self._finish_sample(mono)
+        self.run_wall_s = clock() - start_s
 
     def run(self) -> int:
         """Run the scenario; 0 when it played to the end, 3 when the controller never armed."""
@@ -348,6 +352,7 @@ class EmulatorApp:
             "mode": self.config.mode,
             "end_reason": self.end_reason,
             "samples": self.k,
+            "run_wall_s": None if self.run_wall_s is None else round(self.run_wall_s, 6),
             "rows": len(self.rows),
             "release_sim_s": self.release_sim_s,
             "release_mono_s": self.release_mono_s,

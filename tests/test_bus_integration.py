@@ -147,6 +147,23 @@ class BusTests:
         rates = run["metrics"]["bus"]["torque_frames_per_s_at_control_rate"]
         assert 450.0 <= rates["left"] <= 520.0 and 450.0 <= rates["right"] <= 520.0
 
+    @pytest.mark.slow
+    def test_lockstep_without_the_recorder_is_the_same_run(
+        self, tmp_path_factory: pytest.TempPathFactory
+    ) -> None:
+        """The benchmark's lockstep runs without the bus recorder: same closed loop, no log."""
+        recorded = self.run_pair("fig4", "lockstep", tmp_path_factory.mktemp("bus"))["metrics"]
+        out = tmp_path_factory.mktemp("nolog")
+        bare = run_two_process(load_scenario("fig4"), mode="lockstep", controller="fwnn",
+                               out_dir=out, bus_config=self.bus_config(), progress=False,
+                               write_plot=False, bus_log=None)
+        assert bare["bus"] is None and not list(out.glob("bus.*"))
+        emulator = bare["processes"]["emulator"]
+        assert emulator["samples"] == recorded["processes"]["emulator"]["samples"]
+        assert emulator["run_wall_s"] > 0.0
+        for key in ("cycles", "max_abs_pitch_deg", "yaw_settle_s", "max_abs_torque_nm"):
+            assert bare[key] == recorded[key], key  # lockstep is deterministic
+
     # ------------------------------------------------------------------ killing a process
     def _pair(self, tmp: Path, mode: str, ctrl_extra: list[str], emu_extra: list[str]) -> tuple[
         subprocess.Popen[bytes], subprocess.Popen[bytes], can.BusABC

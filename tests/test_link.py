@@ -100,6 +100,12 @@ def test_filters_per_side() -> None:
     assert _matches(link.monitor_filters(), 0x300) and not _matches(link.monitor_filters(), 0x9)
 
 
+def test_controller_filters_list_every_cycle_frame_first() -> None:
+    ids = [f["can_id"] for f in link.controller_filters([0, 1])]
+    assert ids[:5] == [*link.IMU_IDS, 0x009, 0x029]  # python-can tries them in order
+    assert len(ids) == len(set(ids)) == 3 + 2 * len(link.DRIVE_TO_HOST) + 1
+
+
 def test_link_ids_match_dbc() -> None:
     imu = tuple(CODEC.layouts[n].frame_id for n in ("IMU_TX1", "IMU_TX2", "IMU_TX3"))
     assert imu == link.IMU_IDS
