@@ -17,10 +17,12 @@ etwrv.bench_reference (plain numpy); the speed-up is the reference's median over
 backend's. ``allocations_per_step`` is the larger of the two backends' net project-code blocks
 per step (etwrv.bench_alloc.net_blocks, with replay). Codec: etwrv_can.bench (mean over the
 cycle's message mix of encode + decode, ours and cantools'). Lockstep: fig4 in lockstep over the
-default bus (etwrv.twoprocess), cycles per second = sensor samples on the bus / the bus log's
-span; ``ratio_to_echo`` = that over the raw echo's cycles per second on a bus of the same kind
-(etwrv.bench_echo; 1.0 = at the stack's limit). Real time: etwrv.bench_realtime in a child
-process. Bus load: etwrv.bench_busload (worst-case stuffing, DBC frame set, 500 Hz).
+default bus (etwrv.twoprocess, the two processes without the bus recorder), cycles per second =
+the emulator's samples / its wall time from the first sample to the last; ``ratio_to_echo`` =
+that over the raw echo's cycles per second on a bus of the same kind (etwrv.bench_echo, the
+median of a run before and two after; 1.0 = at the stack's limit). Real time:
+etwrv.bench_realtime in a child process. Bus load: etwrv.bench_busload (worst-case stuffing,
+DBC frame set, 500 Hz).
 """
 
 from __future__ import annotations
@@ -153,16 +155,22 @@ def bench_lockstep(echo_cycles: int = 2000) -> tuple[dict[str, float], dict[str,
     from etwrv.twoprocess import configured_bus, embedded_bus_config, run_two_process
 
     scenario = load_scenario("fig4")
+    config = configured_bus() or embedded_bus_config()
+    # The echo before and twice after the closed loop, median: the VM drifts within a run.
+    echoes = [echo_cycles_per_s(config, echo_cycles)]
     with tempfile.TemporaryDirectory(prefix="etwrv-bench-") as tmp:
         # No bus recorder: the two processes of the closed loop only, as in the echo.
         metrics = run_two_process(scenario, "lockstep", "fwnn", Path(tmp), progress=False,
                                   write_plot=False, bus_log=None)
     emulator = metrics["processes"]["emulator"]
     cycles_per_s = emulator["samples"] / emulator["run_wall_s"]
-    echo = echo_cycles_per_s(configured_bus() or embedded_bus_config(), echo_cycles)
+    echoes += [echo_cycles_per_s(config, echo_cycles) for _ in range(2)]
+    echo = statistics.median(echoes)
     summary = {"cycles_per_s": cycles_per_s, "x_realtime": cycles_per_s / RATE_HZ,
                "ratio_to_echo": cycles_per_s / echo}
-    return summary, {"echo_cycles_per_s": echo, "balanced": metrics.get("balanced"),
+    return summary, {"echo_cycles_per_s": echo,
+                     "echo_runs_cycles_per_s": [round(e) for e in echoes],
+                     "balanced": metrics.get("balanced"),
                      "samples": emulator["samples"], "run_wall_s": emulator["run_wall_s"]}
 
 

@@ -9,6 +9,9 @@ One cycle (``ControllerApp.on_cycle``), real-time safe (nothing of ours allocate
 4. RUNNING/STOPPING: the control step → wheel torques → final clamp → Set_Input_Torque ×2;
 5. entering SAFE/FAULT: torque 0 and IDLE to both axes, CTRL_STATUS at once;
 6. CTRL_STATUS at its rate; one row of the controller trace.
+7. sync trigger only: a cycle that did not send the control law's torque pair, and the first
+   one that did, end with CTRL_STATUS (CYCLE_CNT = the cycle): the lockstep emulator's
+   acknowledgement that its sample has been used (frames after it belong to the next sample).
 
 Time: with the ``timer`` trigger the adapters see ``time.monotonic``; with ``sync`` (lockstep,
 the emulator is the clock) they see the sample clock ``cycles × period``, so heartbeat and rider
@@ -136,6 +139,7 @@ class ControllerApp:
         self._virtual_s = 0.0
         # Outcome.
         self.shutdown_done = False
+        self._law_acked = False  # sync: the first cycle with the law's torques was acknowledged
         self.latched_cycle = -1
         self._latched_mono_s = math.inf
         self._start_mono_s = 0.0
@@ -213,6 +217,7 @@ class ControllerApp:
         safety.update(cycle, imu_age, enc_age, imu.errors_total, drive_faults, self.meas,
                       self.step.pitch_rad, self.rider.rider_ok(now), self.rider_cmd)
         out = self.out
+        law_torques = False
         if safety.torque_allowed:
             self.step.update(self.meas, safety.cmd_out, self.period_s, out)
             fault = out.fault
@@ -225,13 +230,18 @@ class ControllerApp:
             else:
                 left.set_torque(saturate_torque_nm(tl, self.torque_limit_nm))
                 right.set_torque(saturate_torque_nm(tr, self.torque_limit_nm))
+                law_torques = True
         else:
             out.torque_left_nm = 0.0
             out.torque_right_nm = 0.0
         if safety.latched and not self.shutdown_done:
-            self._enter_safe(now, mono_s, cycle)
+            self._enter_safe(now, mono_s, cycle)  # ends with CTRL_STATUS
         elif cycle % self._status_every == 0:
             self.send_status(cycle)
+        elif self.sync and not (law_torques and self._law_acked):
+            self.send_status(cycle)  # the lockstep acknowledgement (module docstring, 7.)
+        if law_torques:
+            self._law_acked = True
         if self.config.record_trace:
             self._record(mono_s, cycle)
         if self._should_exit(mono_s):

@@ -4,10 +4,17 @@ Per sample k (one control period): heartbeats when due (every 100 ms), encoder e
 axes, IMU TX1–TX3 (TX3 completes the sample), rider command every 20 ms, plant truth every 50 ms.
 
 * ``lockstep``: the emulator is the clock, started when the controller is heard (its
-  CTRL_STATUS). After publishing sample k it waits for a
-  Set_Input_Torque from both axes (at most ``lockstep_timeout_s``; on the stand a short
-  ``stand_step_s``), then integrates one period. A command that does not come is what a real
-  drive would see: the setpoint is held and the drive's watchdog (in simulated time) expires.
+  CTRL_STATUS). After publishing sample k it waits until the controller's cycle k is over,
+  then integrates one period. The controller's sync trigger says so: a cycle that does not
+  end with the control law's Set_Input_Torque pair ends with a CTRL_STATUS whose CYCLE_CNT is
+  k (mod 4096), the acknowledgement; so does its first torque cycle (STATE RUNNING). Until
+  that RUNNING acknowledgement (the stand, the bring-up, the release sample) only an
+  acknowledgement ends a sample; after it, a Set_Input_Torque from every axis in closed loop
+  does too. Nothing here depends on how long the controller takes: a slow controller gives the
+  same run.
+  ``lockstep_timeout_s`` bounds the wait (after 3 misses in a row ``stand_step_s``); a command
+  that does not come is what a real drive would see: the setpoint is held and the drive's
+  watchdog (in simulated time) expires.
 * ``realtime``: absolute deadlines on time.monotonic (next += period); frames received until the
   deadline are applied at once (torque "as it arrives"), the physics advances one period per
   deadline; missed periods are integrated back to back and counted (``late_steps``).
@@ -45,6 +52,8 @@ HEARTBEAT_PERIOD_S = 0.1
 RIDER_PERIOD_S = 0.02
 TRUTH_PERIOD_S = 0.05  # a debug frame: 20 Hz keeps it off the control traffic's margin
 MAX_CATCH_UP_S = 0.02  # real time: a stall longer than this pauses the plant
+_INIT = 0  # CTRL_STATUS.STATE values (the DBC's table: firmware_py.safety.LifeState)
+_RUNNING = 2
 
 
 @dataclass(frozen=True)
@@ -100,6 +109,9 @@ class EmulatorApp:
         self.duration_s = config.duration_s if config.duration_s is not None else plan.duration_s
         self._torque_ids = tuple(n << 5 | Cmd.SET_INPUT_TORQUE for n in config.nodes)
         self._torque_seen = [False, False]
+        self._status = codec.frame("CTRL_STATUS")
+        self._acked = False  # the controller acknowledged the current sample
+        self._controller_running = False  # it said RUNNING: a torque pair ends a sample too
         self.last_frame_sim_s: list[float | None] = [None, None]
         self._hb_every = max(1, round(HEARTBEAT_PERIOD_S / self.dt_s))
         self._rider_every = max(1, round(RIDER_PERIOD_S / self.dt_s))
@@ -127,6 +139,9 @@ class EmulatorApp:
 
     def _on_frame(self, msg: can.Message) -> None:
         aid = msg.arbitration_id
+        if aid == CTRL_STATUS_ID:
+            self._on_status(msg)
+            return
         if (aid & 0x1F) in _DRIVE_TO_HOST and not msg.is_remote_frame and len(msg.data) > 0:
             # A drive's own heartbeat, estimates or answer (udp_multicast loops our own frames
             # back): not a command, so it must not feed the watchdog.
@@ -137,6 +152,20 @@ class EmulatorApp:
                 if aid == self._torque_ids[i]:
                     self._torque_seen[i] = True
                 return
+
+    def _on_status(self, msg: can.Message) -> None:
+        """CTRL_STATUS: the lockstep acknowledgement of sample k (STATE not INIT, CYCLE_CNT k
+        mod 4096; INIT is the controller announcing itself before its first sample)."""
+        if not self._status.decode(msg.data):
+            return
+        state = self._status.values.STATE
+        if state == _INIT:
+            return
+        if state == _RUNNING:
+            self._controller_running = True
+        acked_cycle = self._status.values.CYCLE_CNT
+        if acked_cycle == self.k & 0xFFF:
+            self._acked = True
 
     # ------------------------------------------------------------------ one sample
     def _publish(self) -> bool:
@@ -167,6 +196,7 @@ class EmulatorApp:
             st = sim.vehicle.state
             self._send(self.truth_tx.encode(st[2], st[1], st[4]))
         self._torque_seen[0] = self._torque_seen[1] = False
+        self._acked = False
         return released_now
 
     def _finish_sample(self, mono_s: float) -> None:
@@ -192,14 +222,19 @@ class EmulatorApp:
         return False
 
     # ------------------------------------------------------------------ modes
-    def _wait_torques(self, timeout_s: float) -> bool:
-        """Wait until every axis in closed loop got a Set_Input_Torque since the sample."""
+    def _wait_cycle(self, timeout_s: float) -> bool:
+        """Wait until the controller's cycle for the current sample is over (module docstring):
+        its acknowledgement, or once it is RUNNING a Set_Input_Torque from every axis in closed
+        loop (none from an IDLE one: a dead controller does not slow the emulator down once the
+        drives' watchdogs fired)."""
         deadline = time.monotonic() + timeout_s
         recv = self.bus.recv
         axes = self.sim.axes
         seen = self._torque_seen
         closed = AxisState.CLOSED_LOOP_CONTROL
-        while not ((seen[0] or axes[0].state != closed) and (seen[1] or axes[1].state != closed)):
+        while not (self._acked or (self._controller_running
+                                   and (seen[0] or axes[0].state != closed)
+                                   and (seen[1] or axes[1].state != closed))):
             remaining = deadline - time.monotonic()
             if remaining <= 0.0:
                 return False
@@ -265,24 +300,13 @@ class EmulatorApp:
         start_s = time.monotonic()
         while not self._done():
             mono = time.monotonic()  # before publishing: the controller's cycle comes after it
-            released_now = self._publish()
-            if released_now:
-                # The cycle that confirms closed loop sends torque 0 (bring-up) and then the
-                # law's torque: take both, the last one counts.
-                self._wait_torques(cfg.lockstep_timeout_s)
-                self._quiet(cfg.stand_step_s)
-            elif self.sim.released:
-                timeout = cfg.lockstep_timeout_s if missed_in_a_row < 3 else cfg.stand_step_s
-                if self._wait_torques(timeout):
-                    missed_in_a_row = 0
-                else:
-                    self.lockstep_timeouts += 1
-                    missed_in_a_row += 1
-                    self._quiet(cfg.stand_step_s)
+            self._publish()
+            timeout = cfg.lockstep_timeout_s if missed_in_a_row < 3 else cfg.stand_step_s
+            if self._wait_cycle(timeout):
+                missed_in_a_row = 0
             else:
-                # On the stand the controller is still bringing the drives up and answers a
-                # sample with no torque or torque 0; wait until it has gone quiet.
-                self._wait_torques(cfg.stand_step_s)
+                self.lockstep_timeouts += 1
+                missed_in_a_row += 1
                 self._quiet(cfg.stand_step_s)
             self._drain()
             self._finish_sample(mono)
