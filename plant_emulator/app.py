@@ -168,19 +168,17 @@ class EmulatorApp:
             self._acked = True
 
     # ------------------------------------------------------------------ one sample
-    def _publish(self) -> bool:
-        """Publish sample k; return True when it released the vehicle."""
+    def _publish(self) -> None:
+        """Publish sample k (releasing the vehicle when both axes went closed loop)."""
         sim = self.sim
         k = self.k
         for axis in sim.axes:
             axis.poll(self.sim_s)  # watchdog, reboot
-        released_now = False
         if k % self._hb_every == 0:
             for axis in sim.axes:
                 axis.publish_heartbeat()
             if not sim.released and sim.both_closed_loop:
                 sim.release()
-                released_now = True
                 self.release_sim_s = self.sim_s
                 self.release_mono_s = time.monotonic()
         for axis in sim.axes:
@@ -197,7 +195,6 @@ class EmulatorApp:
             self._send(self.truth_tx.encode(st[2], st[1], st[4]))
         self._torque_seen[0] = self._torque_seen[1] = False
         self._acked = False
-        return released_now
 
     def _finish_sample(self, mono_s: float) -> None:
         sim = self.sim
