@@ -187,6 +187,24 @@ def bench_realtime(duration_s: float) -> dict[str, Any]:
     return result
 
 
+PROJECT_PACKAGES = ("firmware_py", "plant_emulator", "etwrv", "etwrv_can")
+
+
+def native_modules() -> list[str]:
+    """The project's modules that run compiled (tools/build-native, mypyc), sorted; [] for the
+    pure-Python build. Imports the control step and the plant models first."""
+    import importlib.machinery
+
+    import firmware_py.control.step  # noqa: F401  (the float backend)
+    import plant_emulator.plant_sim  # noqa: F401  (the emulator's models)
+
+    return sorted(
+        name for name, mod in list(sys.modules.items())
+        if name.split(".")[0] in PROJECT_PACKAGES
+        and isinstance(getattr(mod, "__loader__", None), importlib.machinery.ExtensionFileLoader)
+    )
+
+
 def run_benchmarks(realtime_s: float = 60.0, scale: float = 1.0,
                    progress: Callable[[str], None] | None = None
                    ) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -205,6 +223,7 @@ def run_benchmarks(realtime_s: float = 60.0, scale: float = 1.0,
     realtime = {k: rt[k] for k in ("rate_hz", "deadline_miss_rate", "jitter_us", "latency_us",
                                    "naive_jitter_us")}
     summary: dict[str, Any] = {
+        "native_modules": native_modules(),
         "step_us": steps,
         "step_speedup_vs_reference": steps["reference"]["median"] / steps["float"]["median"],
         "allocations_per_step": alloc,

@@ -262,7 +262,10 @@ class Scenario:
         """plant_emulator.imu.ImuParams with overrides; noise and bias zeroed if noise=false."""
         from plant_emulator.imu import ImuParams
 
-        params = ImuParams(**dict(self.sensors.imu))
+        # TOML arrays are lists; the dataclass declares tuples (a compiled build checks).
+        fields: dict[str, Any] = {
+            k: tuple(v) if isinstance(v, list) else v for k, v in self.sensors.imu}
+        params = ImuParams(**fields)
         if not self.sensors.noise:
             ideal: dict[str, Any] = {
                 "gyro_noise_rad_s": 0.0,

@@ -8,6 +8,7 @@ by the adapter: wheel relative to chassis, wheel-forward positive, SI units.
 from __future__ import annotations
 
 import math
+from typing import Final
 
 # Fault bits carried in the controller's status and returned by the control step.
 FAULT_NONE = 0
@@ -23,21 +24,25 @@ FAULT_RIDER_LOST = 1 << 8  # rider command lost/stale/corrupt: controlled stop, 
 FAULT_SATURATED = 1 << 9  # torque was clipped this cycle (informational)
 
 
+# The slots of Measurements, by name (a compiled build's classes have no __slots__ attribute).
+MEASUREMENT_FIELDS: Final = (
+    "accel_x_m_s2",
+    "accel_y_m_s2",
+    "accel_z_m_s2",
+    "gyro_x_rad_s",
+    "gyro_y_rad_s",
+    "gyro_z_rad_s",
+    "left_rel_angle_rad",
+    "left_rel_rate_rad_s",
+    "right_rel_angle_rad",
+    "right_rel_rate_rad_s",
+)
+
+
 class Measurements:
     """One sensor sample as the control step sees it."""
 
-    __slots__ = (
-        "accel_x_m_s2",
-        "accel_y_m_s2",
-        "accel_z_m_s2",
-        "gyro_x_rad_s",
-        "gyro_y_rad_s",
-        "gyro_z_rad_s",
-        "left_rel_angle_rad",
-        "left_rel_rate_rad_s",
-        "right_rel_angle_rad",
-        "right_rel_rate_rad_s",
-    )
+    __slots__ = MEASUREMENT_FIELDS
 
     def __init__(self) -> None:
         # IMU, ISO 8855 sensor axes (x forward, y left, z up), specific force.
@@ -55,18 +60,17 @@ class Measurements:
 
     def all_finite(self) -> bool:
         """True when every slot is a finite number (real-time safe, no allocation)."""
-        f = math.isfinite
         return (
-            f(self.gyro_x_rad_s)
-            and f(self.gyro_y_rad_s)
-            and f(self.gyro_z_rad_s)
-            and f(self.accel_x_m_s2)
-            and f(self.accel_y_m_s2)
-            and f(self.accel_z_m_s2)
-            and f(self.left_rel_angle_rad)
-            and f(self.right_rel_angle_rad)
-            and f(self.left_rel_rate_rad_s)
-            and f(self.right_rel_rate_rad_s)
+            math.isfinite(self.gyro_x_rad_s)
+            and math.isfinite(self.gyro_y_rad_s)
+            and math.isfinite(self.gyro_z_rad_s)
+            and math.isfinite(self.accel_x_m_s2)
+            and math.isfinite(self.accel_y_m_s2)
+            and math.isfinite(self.accel_z_m_s2)
+            and math.isfinite(self.left_rel_angle_rad)
+            and math.isfinite(self.right_rel_angle_rad)
+            and math.isfinite(self.left_rel_rate_rad_s)
+            and math.isfinite(self.right_rel_rate_rad_s)
         )
 
 

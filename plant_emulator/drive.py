@@ -191,11 +191,10 @@ class DriveModel:
         vel = self._vel_counts
         step_turns = (turns_end - turns_start) / n
         count = self.count
-        floor = math.floor
         for k in range(1, n + 1):
-            count = floor((turns_start + k * step_turns) * cpr)
+            count = math.floor((turns_start + k * step_turns) * cpr)
             pos += t * vel
-            delta = count - floor(pos)
+            delta = count - math.floor(pos)
             pos += kp_t * delta
             vel += ki_t * delta
             if -snap < vel < snap:

@@ -48,8 +48,10 @@ class ImuParams:
     mount_x_m: float = 0.0
     mount_y_m: float = 0.0
     mount_z_m: float = 0.3
-    gyro_bias_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    accel_bias_m_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # (x, y, z); checked for three components below (a typed 3-tuple would make a compiled
+    # build raise a bare TypeError before the check could name the field).
+    gyro_bias_rad_s: tuple[float, ...] = (0.0, 0.0, 0.0)
+    accel_bias_m_s2: tuple[float, ...] = (0.0, 0.0, 0.0)
     gyro_noise_rad_s: float = 0.0
     accel_noise_m_s2: float = 0.0
     quantise: bool = True

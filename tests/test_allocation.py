@@ -16,6 +16,7 @@ switching) so that the adaptive paths, the dead zone and the saturation branches
 
 from __future__ import annotations
 
+import importlib.machinery
 import os
 from collections.abc import Callable
 
@@ -24,6 +25,7 @@ import pytest
 from etwrv.bench import step_driver
 from etwrv.bench_alloc import STATE_NOISE_BLOCKS, net_blocks, numpy_use, process_blocks
 from etwrv_can.codec import Codec
+from firmware_py.control import fwnn
 from firmware_py.control.config import ControlConfig
 from firmware_py.fixed.select import BACKENDS, make_control_step
 from firmware_py.signals import Commands, Measurements, TorqueOutput
@@ -33,6 +35,14 @@ N_FRAMES = 100_000
 _FULL = os.environ.get("ETWRV_ALLOC_FULL") == "1"
 TRACED_STEPS = {"float": N_STEPS, "fixed": N_STEPS if _FULL else 10_000}
 PERIOD = 97
+
+
+# tracemalloc attributes a block to the innermost Python frame. Code compiled by mypyc
+# (tools/build-native) has no frames, so its blocks land on the caller, and its objects have no
+# __slots__ for the state walk: the project-code attribution proves the source, which the
+# compiled modules are generated from (tests/test_native.py: bit-identical runs). The
+# interpreter's whole block count below holds for either build.
+COMPILED = isinstance(fwnn.__loader__, importlib.machinery.ExtensionFileLoader)
 
 
 def _driver(backend: str) -> tuple[Callable[[], None], Callable[[], None], list[object]]:
@@ -45,10 +55,17 @@ def _driver(backend: str) -> tuple[Callable[[], None], Callable[[], None], list[
 
 @pytest.mark.slow
 @pytest.mark.parametrize("backend", BACKENDS)
-def test_control_step_allocates_nothing(backend: str) -> None:
+@pytest.mark.skipif(COMPILED, reason="compiled build: tracemalloc cannot attribute its blocks")
+def test_control_step_allocates_nothing_of_ours(backend: str) -> None:
     one, rewind, roots = _driver(backend)
     traced = net_blocks(one, TRACED_STEPS[backend], warmup=500, reset=rewind, roots=roots)
     assert traced == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_control_step_leaves_the_interpreter_block_count_flat(backend: str) -> None:
+    one, rewind, roots = _driver(backend)
     calls = [0]
 
     def counted() -> None:
@@ -76,11 +93,12 @@ def test_the_probes_catch_allocation_and_numpy() -> None:
     import numpy as np
 
     from etwrv_can.busload import bus_load
-    from firmware_py.control.fwnn import WaveletNetwork
+    from firmware_py.loop import LoopStats  # never compiled: its frames are traced in any build
 
     kept: list[object] = []
     n = 200
-    assert net_blocks(lambda: kept.append(WaveletNetwork(2, 2, (1.0, 1.0))), n, warmup=0) >= n
+    stats = LoopStats()
+    assert net_blocks(lambda: kept.append(stats.as_dict()), n, warmup=0) >= n  # a new dict
     assert process_blocks(lambda: kept.append([0.5]), n, warmup=0) >= n
     transient: list[object] = []
     assert net_blocks(lambda: transient.append([1, 2]), n, warmup=0) == 0  # not project code

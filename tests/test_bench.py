@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 from typing import Any
@@ -25,6 +26,7 @@ from firmware_py.control.step import ControlStep
 from firmware_py.signals import Commands, Measurements, TorqueOutput
 
 KEYS: dict[str, Any] = {
+    "native_modules": list,
     "step_us": {"float": {"median", "p99"}, "fixed": {"median", "p99"},
                 "reference": {"median", "p99"}},
     "step_speedup_vs_reference": None,
@@ -39,6 +41,9 @@ KEYS: dict[str, Any] = {
 
 
 def _check_shape(obj: Any, spec: Any, path: str = "") -> None:
+    if spec is list:  # module names
+        assert isinstance(obj, list) and all(isinstance(x, str) for x in obj), path
+        return
     if spec is None:
         assert isinstance(obj, int | float) and not isinstance(obj, bool), path
         assert math.isfinite(obj), path
@@ -60,6 +65,13 @@ def test_bench_json_shape_and_sanity() -> None:
     assert proc.returncode == 0, proc.stderr[-2000:]
     result = json.loads(proc.stdout.strip().splitlines()[-1])
     _check_shape(result, KEYS)
+    # The build the numbers belong to: pure Python, or tools/build-native's compiled modules
+    # (the native tier sets ETWRV_EXPECT_NATIVE=1; a stale .so in a checkout fails here).
+    if os.environ.get("ETWRV_EXPECT_NATIVE") == "1":
+        assert "firmware_py.control.fwnn" in result["native_modules"]
+        assert "plant_emulator.dynamics" in result["native_modules"]
+    else:
+        assert result["native_modules"] == []
     for backend in ("float", "fixed", "reference"):
         s = result["step_us"][backend]
         assert 0.0 < s["median"] <= s["p99"]

@@ -13,12 +13,13 @@ from firmware_py.control.step import ControlStep
 from firmware_py.signals import (
     FAULT_FALL,
     FAULT_NONFINITE_INPUT,
+    MEASUREMENT_FIELDS,
     Commands,
     Measurements,
     TorqueOutput,
 )
 
-FIELDS = Measurements.__slots__
+FIELDS = MEASUREMENT_FIELDS
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, allow_infinity=False)
 
 

@@ -33,6 +33,7 @@ from firmware_py.fixed.step import FixedControlStep
 from firmware_py.signals import (
     FAULT_FALL,
     FAULT_NONFINITE_INPUT,
+    MEASUREMENT_FIELDS,
     Commands,
     Measurements,
     TorqueOutput,
@@ -43,7 +44,7 @@ CLOSED_LOOP_AVG_RMS_BOUND_NM = 0.6  # measured ≈ 0.30–0.33 N·m
 CLOSED_LOOP_AVG_MAX_BOUND_NM = 3.0  # measured ≈ 1.3–1.5 N·m
 CHAOS_FACTOR = 1.5  # measured ≈ 1.0: fixed vs float ≈ float vs float with R + 1 ppm
 AVG_CYCLES = 25
-SLOTS = Measurements.__slots__
+SLOTS = MEASUREMENT_FIELDS
 
 
 def test_non_finite_input_gives_zero_torque_and_fault() -> None:

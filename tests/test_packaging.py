@@ -57,7 +57,7 @@ def built_wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Build the wheel (no network: no build isolation) from a copy of the declared sources."""
     config = _pyproject()
     src = tmp_path_factory.mktemp("src")
-    for name in ("pyproject.toml", "README.md"):
+    for name in ("pyproject.toml", "setup.py", "README.md"):
         shutil.copy2(REPO / name, src / name)
     for root in sorted(_source_roots(config)):
         shutil.copytree(REPO / root, src / root,

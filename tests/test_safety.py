@@ -21,6 +21,7 @@ from firmware_py.signals import (
     FAULT_NONFINITE_INPUT,
     FAULT_NONFINITE_OUTPUT,
     FAULT_RIDER_LOST,
+    MEASUREMENT_FIELDS,
     Commands,
     Measurements,
 )
@@ -114,7 +115,7 @@ def test_sensor_timeout_bound_is_three_cycles_by_default() -> None:
 
 
 def test_nonfinite_measurement_slot_is_caught() -> None:
-    for slot in Measurements.__slots__:
+    for slot in MEASUREMENT_FIELDS:
         mon = running_monitor()
         meas = Measurements()
         setattr(meas, slot, math.inf)
@@ -213,7 +214,7 @@ def test_fuzzed_inputs_give_a_defined_state_and_finite_command(
 ) -> None:
     mon = running_monitor()
     meas = Measurements()
-    for slot, value in zip(Measurements.__slots__, values, strict=False):
+    for slot, value in zip(MEASUREMENT_FIELDS, values, strict=False):
         setattr(meas, slot, value)
     cmd = Commands()
     cmd.speed_cmd_m_s, cmd.yaw_ref_rad = values[10], values[11]

@@ -17,6 +17,9 @@ set that contains the ideal parameters never increases the Lyapunov function.
 
 Real-time safe: all storage is preallocated lists of floats; no allocation per call; plain
 scalar arithmetic (ports to Q-format: the only transcendental is exp of a non-positive number).
+Written so that mypyc (tools/build-native) turns it into direct C: the input is copied into a
+list first, loops are ``for i in range(n)`` and ``math.exp`` is called by name (a local alias
+or a stored range object would be a generic Python call or iteration in compiled code).
 """
 
 from __future__ import annotations
@@ -73,7 +76,6 @@ class WaveletNetwork:
         self._dx = [0.0] * n_inputs
         self._x_last = [0.0] * n_inputs
         self._pre = [0.0] * n_inputs
-        self._backwards = range(n_inputs - 1, -1, -1)
         self.reset()
 
     def reset(self) -> None:
@@ -107,17 +109,15 @@ class WaveletNetwork:
         product over k ≠ i of μ_k is the product before i times the product after i (a forward
         and a backward pass, 3·n multiplications per node instead of n², and no division, so a
         membership at its zero is no special case)."""
-        inputs = range(self.n_inputs)
-        backwards = self._backwards
+        n_in = self.n_inputs
         mu = self._mu
         dmu = self._dmu
         dx = self._dx
         pre = self._pre
         x_last = self._x_last
-        for i in inputs:
+        for i in range(n_in):
             x_last[i] = x[i]
         mexican = self.mexican
-        exp = math.exp
         weights = self.weights
         phi = self.phi
         adapting = error != 0.0
@@ -133,12 +133,12 @@ class WaveletNetwork:
             cj = self.centers[j]
             wj = self.dilations[j]
             prod = 1.0
-            for i in inputs:
-                d = x[i] - cj[i]
+            for i in range(n_in):
+                d = x_last[i] - cj[i]
                 dx[i] = d
                 z = wj[i] * d
                 q = z * z
-                e = exp(-q)
+                e = math.exp(-q)
                 if mexican:
                     m = (1.0 - q) * e
                     dmu[i] = -2.0 * z * e * (2.0 - q)
@@ -155,7 +155,7 @@ class WaveletNetwork:
             dw = self.dphi_dw[j]
             post = 1.0
             if not adapting:
-                for i in backwards:
+                for i in range(n_in - 1, -1, -1):
                     g = dmu[i] * pre[i] * post
                     post *= mu[i]
                     dc[i] = -wj[i] * g
@@ -164,7 +164,7 @@ class WaveletNetwork:
             gain = base * w_old
             gain_c = rate_c * gain
             gain_d = rate_w_dil * gain
-            for i in backwards:
+            for i in range(n_in - 1, -1, -1):
                 g = dmu[i] * pre[i] * post
                 post *= mu[i]
                 g_c = -wj[i] * g

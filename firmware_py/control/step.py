@@ -141,12 +141,11 @@ class ControlStep:
 
     def update(self, meas: Measurements, cmd: Commands, dt_s: float, out: TorqueOutput) -> None:
         """One control cycle; fills `out` (finite, within ±torque_limit_nm, fault bits)."""
-        isf = math.isfinite
         if not (
             meas.all_finite()
-            and isf(cmd.speed_cmd_m_s)
-            and isf(cmd.yaw_ref_rad)
-            and isf(dt_s)
+            and math.isfinite(cmd.speed_cmd_m_s)
+            and math.isfinite(cmd.yaw_ref_rad)
+            and math.isfinite(dt_s)
             and dt_s > 0.0
         ):
             self.fault = FAULT_NONFINITE_INPUT | (FAULT_FALL if self.fallen else 0)
@@ -176,7 +175,7 @@ class ControlStep:
         )
         c_yaw = self.yaw.update(self.yaw_err_rad, est.yaw_rate_rad_s, dt_s)
         fault = FAULT_NONE
-        if not (isf(c_pitch) and isf(c_yaw)):
+        if not (math.isfinite(c_pitch) and math.isfinite(c_yaw)):
             self.posture.reset()
             self.yaw.reset()
             self.fault = FAULT_NONFINITE_OUTPUT
