@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from etwrv.bench_alloc import net_blocks
+from etwrv.bench_alloc import net_blocks, process_blocks
 from etwrv.bench_busload import configured_bus_load
 from etwrv.bench_reference import NumpyReferenceStep
 from firmware_py.control.config import ControlConfig
@@ -130,13 +130,21 @@ def bench_steps(scale: float = 1.0) -> dict[str, dict[str, float]]:
                 "p99": statistics.median(p["p99"] for p in v)} for k, v in parts.items()}
 
 
-def bench_allocations(scale: float = 1.0) -> float:
-    """Net project-code blocks per step, the larger of the two backends."""
+def bench_allocations(scale: float = 1.0, compiled: bool = False) -> float:
+    """Net blocks per step, the larger of the two backends: the project code's (tracemalloc),
+    or, for a compiled build (no Python frames to attribute blocks to, no __slots__ to tell the
+    replaced state values by), the whole interpreter's block count, which also counts the
+    state values in flight (at most STATE_NOISE_BLOCKS over the run)."""
     worst = 0.0
     for backend, calls in ALLOC_CALLS.items():
         one, rewind, roots = step_driver(make_control_step(ControlConfig(), "fwnn", backend))
         n = max(100, int(calls * scale))
-        worst = max(worst, abs(net_blocks(one, n, warmup=200, reset=rewind, roots=roots)) / n)
+        if compiled:  # untraced: as many steps as the float backend's traced run
+            n = max(100, int(ALLOC_CALLS["float"] * scale))
+            blocks = process_blocks(one, n, warmup=200, reset=rewind)
+        else:
+            blocks = net_blocks(one, n, warmup=200, reset=rewind, roots=roots)
+        worst = max(worst, abs(blocks) / n)
     return worst
 
 
@@ -212,8 +220,9 @@ def run_benchmarks(realtime_s: float = 60.0, scale: float = 1.0,
     say = progress if progress is not None else (lambda _msg: None)
     say("control step (float, fixed, numpy reference)")
     steps = bench_steps(scale)
+    native = native_modules()
     say("allocations per step")
-    alloc = bench_allocations(scale)
+    alloc = bench_allocations(scale, compiled=bool(native))
     say("codec (ours, cantools)")
     codec = bench_codec(scale)
     say("lockstep fig4 over the default bus, and the raw echo")
@@ -223,7 +232,7 @@ def run_benchmarks(realtime_s: float = 60.0, scale: float = 1.0,
     realtime = {k: rt[k] for k in ("rate_hz", "deadline_miss_rate", "jitter_us", "latency_us",
                                    "naive_jitter_us")}
     summary: dict[str, Any] = {
-        "native_modules": native_modules(),
+        "native_modules": native,
         "step_us": steps,
         "step_speedup_vs_reference": steps["reference"]["median"] / steps["float"]["median"],
         "allocations_per_step": alloc,
@@ -234,6 +243,8 @@ def run_benchmarks(realtime_s: float = 60.0, scale: float = 1.0,
                      "1M": configured_bus_load(RATE_HZ, 1_000_000.0)},
     }
     details = {
+        "allocations_probe": ("interpreter block count (compiled build)" if native
+                              else "tracemalloc, project code"),
         **lock_details,
         "fixed_speedup_vs_reference": steps["reference"]["median"] / steps["fixed"]["median"],
         "codec_speedup_vs_cantools": codec["cantools"] / codec["ours"],
