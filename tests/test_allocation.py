@@ -5,9 +5,11 @@ calls of the codec leave exactly zero net blocks allocated by the project's own 
 (tracemalloc snapshots filtered to the project's files, etwrv.bench_alloc.net_blocks: the
 step's numeric state values, replaced every cycle, are told apart from growth). A per-call
 object would leave one block per call. The float backend is traced over 100,000 steps; the
-fixed-point backend allocates a Python int per operation, which makes tracing ~10x dearer
-(~17 min for 100,000 steps on the 2-core VM), so it is traced over TRACED_STEPS (10,000;
-ETWRV_ALLOC_FULL=1 traces 100,000) and both run 100,000 steps under the untraced probe, the
+fixed-point backend allocates a Python int per operation, which makes tracing ~20x dearer
+(7.8 ms a step, 13-15 min for 100,000 steps on the 2-core VM), so here it is traced over
+TRACED_STEPS (10,000); ETWRV_ALLOC_FULL=1 traces 100,000 (.ci/run's allocation tier does, in the
+background beside the compose and SocketCAN tiers; the test ID names the count). Both backends
+also run 100,000 steps under the untraced probe, the
 interpreter's whole block count (sys.getallocatedblocks), which stays within a few blocks
 whatever the number of steps. A profile hook and an object-graph walk show that no numpy array
 is created per step. The inputs vary every cycle (a 97-sample loop of sensor values, commands
@@ -33,7 +35,7 @@ from firmware_py.signals import Commands, Measurements, TorqueOutput
 N_STEPS = 100_000
 N_FRAMES = 100_000
 _FULL = os.environ.get("ETWRV_ALLOC_FULL") == "1"
-TRACED_STEPS = {"float": N_STEPS, "fixed": N_STEPS if _FULL else 10_000}
+TRACED_STEPS = {b: N_STEPS if b == "float" or _FULL else 10_000 for b in BACKENDS}
 PERIOD = 97
 
 
@@ -54,12 +56,20 @@ def _driver(backend: str) -> tuple[Callable[[], None], Callable[[], None], list[
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize(("backend", "steps"), list(TRACED_STEPS.items()),
+                         ids=[f"{b}-{n}steps" for b, n in TRACED_STEPS.items()])
 @pytest.mark.skipif(COMPILED, reason="compiled build: tracemalloc cannot attribute its blocks")
-def test_control_step_allocates_nothing_of_ours(backend: str) -> None:
+def test_control_step_allocates_nothing_of_ours(backend: str, steps: int) -> None:
     one, rewind, roots = _driver(backend)
-    traced = net_blocks(one, TRACED_STEPS[backend], warmup=500, reset=rewind, roots=roots)
+    calls = [0]
+
+    def counted() -> None:
+        calls[0] += 1
+        one()
+
+    traced = net_blocks(counted, steps, warmup=500, reset=rewind, roots=roots)
     assert traced == 0
+    assert calls[0] == steps + 2 * 500  # the count the test ID names, warm-ups included
 
 
 @pytest.mark.slow
