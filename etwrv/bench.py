@@ -158,6 +158,7 @@ def bench_codec(scale: float = 1.0) -> dict[str, float]:
 
 def bench_lockstep(echo_cycles: int = 2000) -> tuple[dict[str, float], dict[str, Any]]:
     """fig4 in lockstep over the default bus, and the raw echo on a bus of the same kind."""
+    from etwrv.bench_appwork import app_work_us
     from etwrv.bench_echo import echo_cycles_per_s
     from etwrv.scenario import load_scenario
     from etwrv.twoprocess import configured_bus, embedded_bus_config, run_two_process
@@ -174,12 +175,19 @@ def bench_lockstep(echo_cycles: int = 2000) -> tuple[dict[str, float], dict[str,
     cycles_per_s = emulator["samples"] / emulator["run_wall_s"]
     echoes += [echo_cycles_per_s(config, echo_cycles) for _ in range(2)]
     echo = statistics.median(echoes)
+    # Our code's share: the same per-sample calls of both apps, without a bus. The two
+    # processes are in series in lockstep, so the echo's cycle plus this sum predicts ours.
+    work = app_work_us("fig4", samples=max(300, int(1.25 * echo_cycles)))
+    echo_us = 1e6 / echo
     summary = {"cycles_per_s": cycles_per_s, "x_realtime": cycles_per_s / RATE_HZ,
                "ratio_to_echo": cycles_per_s / echo}
     return summary, {"echo_cycles_per_s": echo,
                      "echo_runs_cycles_per_s": [round(e) for e in echoes],
                      "balanced": metrics.get("balanced"),
-                     "samples": emulator["samples"], "run_wall_s": emulator["run_wall_s"]}
+                     "samples": emulator["samples"], "run_wall_s": emulator["run_wall_s"],
+                     "cycle_us": {"lockstep": 1e6 / cycles_per_s, "echo": echo_us},
+                     "app_us_per_cycle": work,
+                     "ratio_to_echo_if_only_our_code_added": echo_us / (echo_us + work["sum"])}
 
 
 def bench_realtime(duration_s: float) -> dict[str, Any]:

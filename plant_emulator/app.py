@@ -137,7 +137,8 @@ class EmulatorApp:
         except can.CanError:
             self.tx_errors += 1
 
-    def _on_frame(self, msg: can.Message) -> None:
+    def on_frame(self, msg: can.Message) -> None:
+        """Take one received frame: a command to an axis, or the controller's CTRL_STATUS."""
         aid = msg.arbitration_id
         if aid == CTRL_STATUS_ID:
             self._on_status(msg)
@@ -168,7 +169,7 @@ class EmulatorApp:
             self._acked = True
 
     # ------------------------------------------------------------------ one sample
-    def _publish(self) -> None:
+    def publish_sample(self) -> None:
         """Publish sample k (releasing the vehicle when both axes went closed loop)."""
         sim = self.sim
         k = self.k
@@ -196,7 +197,8 @@ class EmulatorApp:
         self._torque_seen[0] = self._torque_seen[1] = False
         self._acked = False
 
-    def _finish_sample(self, mono_s: float) -> None:
+    def finish_sample(self, mono_s: float) -> None:
+        """Close sample k: one trace row, integrate one period, k + 1."""
         sim = self.sim
         if sim.released and sim.t_s < self.duration_s - 0.5 * self.dt_s:
             row = [float("nan")] * len(TRACE_COLUMNS)
@@ -237,14 +239,14 @@ class EmulatorApp:
                 return False
             msg = recv(remaining)
             if msg is not None:
-                self._on_frame(msg)
+                self.on_frame(msg)
         return True
 
     def _drain(self) -> None:
         recv = self.bus.recv
         msg = recv(0.0)
         while msg is not None:
-            self._on_frame(msg)
+            self.on_frame(msg)
             msg = recv(0.0)
 
     def _quiet(self, silence_s: float, limit_s: float = 0.5) -> None:
@@ -259,7 +261,7 @@ class EmulatorApp:
             msg = recv(silence_s)
             if msg is None:
                 return
-            self._on_frame(msg)
+            self.on_frame(msg)
 
     def _await_controller(self) -> bool:
         """Lockstep: hold the clock at sample 0 until the controller is heard on the bus.
@@ -297,7 +299,7 @@ class EmulatorApp:
         start_s = time.monotonic()
         while not self._done():
             mono = time.monotonic()  # before publishing: the controller's cycle comes after it
-            self._publish()
+            self.publish_sample()
             timeout = cfg.lockstep_timeout_s if missed_in_a_row < 3 else cfg.stand_step_s
             if self._wait_cycle(timeout):
                 missed_in_a_row = 0
@@ -306,7 +308,7 @@ class EmulatorApp:
                 missed_in_a_row += 1
                 self._quiet(cfg.stand_step_s)
             self._drain()
-            self._finish_sample(mono)
+            self.finish_sample(mono)
         self.run_wall_s = time.monotonic() - start_s
 
     def run_realtime(self) -> None:
@@ -317,7 +319,7 @@ class EmulatorApp:
         next_deadline = start_s = clock()
         while not self._done():
             mono = clock()
-            self._publish()
+            self.publish_sample()
             next_deadline += period
             # Receive until the deadline; when late, still take what is already queued, so that
             # catch-up steps see the commands that arrived meanwhile (and feed the watchdog).
@@ -325,7 +327,7 @@ class EmulatorApp:
                 remaining = next_deadline - clock()
                 msg = recv(remaining if remaining > 0.0 else 0.0)
                 if msg is not None:
-                    self._on_frame(msg)
+                    self.on_frame(msg)
                 elif clock() >= next_deadline:
                     break
             behind = clock() - next_deadline
@@ -338,7 +340,7 @@ class EmulatorApp:
                     # of integrating the lost time back to back.
                     next_deadline = clock()
                     self.stalls += 1
-            self._finish_sample(mono)
+            self.finish_sample(mono)
         self.run_wall_s = clock() - start_s
 
     def run(self) -> int:

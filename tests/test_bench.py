@@ -138,3 +138,16 @@ def test_run_command_applies_the_guard(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("CAN_BITRATE", "500000")
     assert main(["run", "fig4", "--mode", "lockstep"]) == 2  # refused before any process starts
     assert main(["bench", "--realtime-s", "1"]) == 2
+
+
+def test_app_work_measures_both_sides_of_a_running_closed_loop() -> None:
+    """The lockstep share of our code (etwrv.bench_appwork): both apps back to back, the
+    vehicle released and the controller RUNNING; too few samples to get there is refused."""
+    from etwrv.bench_appwork import app_work_us
+
+    work = app_work_us("fig4", samples=200, warmup=300)
+    assert set(work) == {"emulator", "controller", "sum"}
+    assert work["emulator"] > 0.0 and work["controller"] > 0.0
+    assert work["sum"] == pytest.approx(work["emulator"] + work["controller"])
+    with pytest.raises(RuntimeError, match="did not run"):
+        app_work_us("fig4", samples=5, warmup=0)  # still on the stand: nothing to measure
