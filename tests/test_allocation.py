@@ -8,7 +8,7 @@ object would leave one block per call. The float backend is traced over 100,000 
 fixed-point backend allocates a Python int per operation, which makes tracing ~20x dearer
 (7.8 ms a step, 13-15 min for 100,000 steps on the 2-core VM), so here it is traced over
 TRACED_STEPS (10,000); ETWRV_ALLOC_FULL=1 traces 100,000 (.ci/run's allocation tier does, in the
-background beside the SocketCAN tier; the test ID names the count). Both backends
+background at nice 19; the test ID names the count). Both backends
 also run 100,000 steps under the untraced probe, the
 interpreter's whole block count (sys.getallocatedblocks), which stays within a few blocks
 whatever the number of steps. A profile hook and an object-graph walk show that no numpy array

@@ -183,8 +183,11 @@ class BusTests:
         return ctrl, emu, monitor
 
     @staticmethod
-    def _wait_running(monitor: can.BusABC, cycles: int, timeout_s: float = 60.0) -> None:
-        """Wait until CTRL_STATUS has said RUNNING ``cycles`` times (decoded by cantools)."""
+    def _wait_running(monitor: can.BusABC, cycles: int, timeout_s: float = 120.0) -> None:
+        """Wait until CTRL_STATUS has said RUNNING ``cycles`` times (decoded by cantools).
+
+        A liveness guard, not a timing claim: in the SocketCAN tier's VM (no KVM, Python 50-100x
+        slower) starting both processes takes 20-40 s, and 60 s once ran out on a loaded host."""
         db = cantools.database.load_file(str(dbc_path()))
         status = db.get_message_by_name("CTRL_STATUS")
         seen = 0
