@@ -3,8 +3,8 @@
 Targets (issue 4): balanced; max |pitch| ≤ 10°; speed settle ≤ 3.0 s; speed RMS error ≤ 0.03 m/s;
 yaw settle ≤ 2.0 s; |torque| ≤ 50 N·m; FWNN no worse than FBFN. Where a controller does not
 reach a target, the test asserts what it does reach and docs/control.md (section 7) says so with
-the figure: the LQR's fig3 speed settle (3.83 s, the first half-period only) and the FWNN-vs-FBFN
-comparison (FBFN settles the yaw faster, 0.56 s vs 0.69 s; speed RMS equal within scatter).
+the figure: the LQR's fig3 speed settle (3.83 s, the first half-period only). FWNN against FBFN:
+tests/test_fwnn_vs_fbfn.py.
 fig3's pitch peak meets 10° with almost no margin (9.94–9.99°): f2 = f4 = 0.5 alone need a
 7.6° lean, braking within 3 s about 2° more (tests/test_control_braking_bound.py).
 """
@@ -81,15 +81,3 @@ def test_lqr(scenario: str) -> None:
     assert m["max_abs_pitch_deg"] <= 10.0
     if scenario == "fig3":
         assert m["speed_settle_s_max"] <= 4.0  # misses 3.0: 3.83 s after the release
-
-
-def test_fwnn_vs_fbfn() -> None:
-    """Same gains and structure, only the basis differs. Speed: equal within run-to-run scatter
-    (either may be lower by a few 0.1 mm/s; asserted within 25 %); yaw: FBFN's weight
-    adaptation shortens its settle (0.66 s → 0.56 s), the FWNN's does not (0.66 s → 0.69 s),
-    so the FWNN is asserted within 25 % of the FBFN (target "no worse" missed, docs/control.md
-    section 7)."""
-    f3, b3 = metrics("fig3", "fwnn"), metrics("fig3", "fbfn")
-    assert f3["speed_rms_err_m_s"] <= 1.25 * b3["speed_rms_err_m_s"]
-    f4, b4 = metrics("fig4", "fwnn"), metrics("fig4", "fbfn")
-    assert f4["yaw_settle_s"] <= 1.25 * b4["yaw_settle_s"]
