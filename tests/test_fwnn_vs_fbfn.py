@@ -7,7 +7,8 @@ initial parameters and reference shaping (docs/control.md section 7).
 - Yaw settle, the default gains (the paper's K_y = 5): the FBFN settles faster, 0.56 s against
   0.69 s in every case; target missed, asserted as measured (FWNN within 25 %). With K_y = 7, the
   value a rule looking at the FWNN alone picks (docs/control.md section 7), the order reverses
-  (0.54 s against 0.70 s); asserted too, so the claim in the docs stays checked. K_y = 7 is not
+  (0.54 s against 0.70 s); asserted too, with the sweep's own code (etwrv/yaw_gain_sweep.py), so
+  the claim in the docs stays checked. K_y = 7 is not
   the default: it moves fig3's pitch peak past 10° (10.014° against 9.992°).
 - The speed RMS of a single run is mostly sensor noise. Single runs scatter by about 0.5 mm/s
   from seed to seed, and either controller may be lower by a few 0.1 mm/s. So "no worse" is
@@ -26,9 +27,10 @@ from typing import Any
 
 import pytest
 
-from etwrv.inprocess import default_control_config, run_inprocess
+from etwrv.inprocess import run_inprocess
 from etwrv.metrics import compute_metrics
 from etwrv.scenario import load_scenario
+from etwrv.yaw_gain_sweep import best_under, run_point
 
 pytestmark = pytest.mark.slow
 
@@ -73,17 +75,6 @@ def test_fwnn_speed_rms_no_worse_than_fbfn(scenario: str, case: str) -> None:
         f"bound {upper_bound(diffs) * 1e3:.3f} mm/s")
 
 
-def _yaw_settle_s(controller: str, case: str, ky: float) -> float:
-    sc = load_scenario("fig4")
-    if CASES[case]:
-        sc = sc.with_plant(**CASES[case])
-    cfg = dataclasses.replace(default_control_config(sc, controller), ky=ky)
-    result = run_inprocess(sc, controller, config=cfg)
-    m = compute_metrics(result.trace, sc, "inprocess", controller, faults=result.faults)
-    assert m["balanced"] is True and m["faults"] == []
-    return float(m["yaw_settle_s"])
-
-
 @pytest.mark.parametrize("case", list(CASES))
 def test_yaw_settle_fbfn_faster_with_the_default_gains(case: str) -> None:
     fwnn = metric("fig4", "fwnn", case, load_scenario("fig4").seed, "yaw_settle_s")
@@ -91,7 +82,27 @@ def test_yaw_settle_fbfn_faster_with_the_default_gains(case: str) -> None:
     assert fbfn < fwnn <= 1.25 * fbfn  # 0.564 s against 0.688 s: the target is missed
 
 
-@pytest.mark.parametrize("case", list(CASES))
-def test_yaw_settle_fwnn_faster_with_ky_7(case: str) -> None:
-    fwnn, fbfn = _yaw_settle_s("fwnn", case, 7.0), _yaw_settle_s("fbfn", case, 7.0)
-    assert fwnn <= fbfn - 0.1, (fwnn, fbfn)  # 0.542 s against 0.70 s
+def test_yaw_settle_fwnn_faster_with_ky_7() -> None:
+    """The strictest specification's FWNN point (etwrv.yaw_gain_sweep), worst of the 3 cases."""
+    fwnn = run_point("fwnn", 7.0, 1.8, 40.0)
+    fbfn = run_point("fbfn", 7.0, 1.8, 40.0)
+    assert fwnn["settle_s"] <= fbfn["settle_s"] - 0.1, (fwnn, fbfn)  # 0.542 s against 0.706 s
+    assert fwnn["overshoot_rad"] <= 0.005 < 0.02 < fbfn["overshoot_rad"]  # 3.5 and 22.7 mrad
+    assert fwnn["peak_rate_rad_s"] <= 2.2 and fwnn["max_torque_nm"] < 50.0
+
+
+def test_best_under_picks_the_fastest_admissible_point() -> None:
+    rows = [
+        {"controller": "fwnn", "settle_s": 0.50, "overshoot_rad": 0.012, "peak_rate_rad_s": 2.0,
+         "max_torque_nm": 47.0},
+        {"controller": "fwnn", "settle_s": 0.55, "overshoot_rad": 0.004, "peak_rate_rad_s": 2.0,
+         "max_torque_nm": 47.0},
+        {"controller": "fwnn", "settle_s": 0.45, "overshoot_rad": 0.003, "peak_rate_rad_s": 2.6,
+         "max_torque_nm": 50.0},
+        {"controller": "fbfn", "settle_s": 0.40, "overshoot_rad": 0.001, "peak_rate_rad_s": 1.0,
+         "max_torque_nm": 10.0},
+    ]
+    assert best_under(rows, "fwnn", 0.005, 2.2, 49.9) is rows[1]
+    assert best_under(rows, "fwnn", 0.015, 2.2, 49.9) is rows[0]
+    assert best_under(rows, "fwnn", 0.005, 2.8, 50.0) is rows[2]
+    assert best_under(rows, "fwnn", 0.002, 2.8, 50.0) is None
