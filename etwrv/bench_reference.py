@@ -89,6 +89,7 @@ class NumpyReferenceStep:
         self.v_ref = 0.0
         self.ramp = 0.0
         self.flat = np.zeros(3)  # p*, ṗ*, p̈* of the feasible reference
+        self.cycles = 0
 
     def update(self, m: Measurements, cmd: Commands, dt: float, out: TorqueOutput) -> None:
         c = self.cfg
@@ -121,6 +122,11 @@ class NumpyReferenceStep:
         self.state[2] += yaw_rate * dt
         # Speed reference and posture law (eqs 28, 30, 34, 44).
         target = np.clip(cmd.speed_cmd_m_s, -c.speed_cmd_limit_m_s, c.speed_cmd_limit_m_s)
+        if self.cycles == 0 and c.ref_start_from_state:  # bumpless start at the estimated state
+            k_a = c.ref_accel_per_lean_m_s2_rad
+            self.ramp = speed
+            self.flat[:] = (speed + c.ref_flat_rate_gain_m_rad * rate, k_a * th, k_a * rate)
+        self.cycles += 1
         self.ramp += np.clip(target - self.ramp, -c.accel_limit_m_s2 * dt, c.accel_limit_m_s2 * dt)
         w_f = c.ref_filter_rad_s
         if w_f > 0.0:  # flat output p*, ṗ*, p̈* through (s/w + 1)⁻³ (explicit Euler)
@@ -128,11 +134,12 @@ class NumpyReferenceStep:
             jerk = w_f**3 * (self.ramp - p) - 3 * w_f**2 * pd - 3 * w_f * pdd
             self.flat += dt * np.array([pd, pdd, jerk])
             th_ref, w_ref = self.flat[1:] / c.ref_accel_per_lean_m_s2_rad
+            wdot_ref = float(jerk) / c.ref_accel_per_lean_m_s2_rad
             self.v_ref = self.flat[0] - c.ref_flat_rate_gain_m_rad * w_ref
             moving = (self.ramp != target
                       or abs(target - self.flat[0]) > c.ref_settled_m_s)
         else:
-            th_ref = w_ref = 0.0
+            th_ref = w_ref = wdot_ref = 0.0
             self.v_ref = self.ramp
             moving = self.ramp != target
         v_e = speed - self.v_ref
@@ -146,6 +153,8 @@ class NumpyReferenceStep:
         f_hat = self.posture.evaluate(np.array([th, rate, speed, self.v_ref]))
         phi_b = c.posture_boundary_layer
         c_p = f_hat + (self.g_p + c.k5_nm) * np.clip(S / phi_b, -1, 1) + c.k6_nm_s_rad * S
+        c_p += (c.ref_torque_per_lean_nm_rad * th_ref  # the reference's feed-forward
+                + c.ref_torque_per_pitch_accel_nm_s2_rad * wdot_ref)
         e = _dead_zone(S, c.adapt_dead_zone * phi_b)
         self.posture.adapt(e, dt, c.posture_rate_w, c.posture_rate_c, c.posture_rate_omega)
         self.g_p = min(self.g_p + dt * c.posture_rate_g * abs(e), c.g_bound_nm)

@@ -4,12 +4,12 @@ yaw_settle_s", in both scenarios and the +40 kg and friction 0.05 cases).
 The two controllers differ only in the basis (Mexican hat against Gaussian): same gains, rates,
 initial parameters and reference shaping (docs/control.md section 7).
 
-- Yaw settle, the default gains (the paper's K_y = 5): the FBFN settles faster, 0.56 s against
-  0.69 s in every case; target missed, asserted as measured (FWNN within 25 %). With K_y = 7, the
-  value a rule looking at the FWNN alone picks (docs/control.md section 7), the order reverses
-  (0.54 s against 0.70 s); asserted too, with the sweep's own code (etwrv/yaw_gain_sweep.py), so
-  the claim in the docs stays checked. K_y = 7 is not
-  the default: it moves fig3's pitch peak past 10° (10.014° against 9.992°).
+- Yaw settle: with the default K_y = 7 the FWNN settles faster (0.54 s against 0.70 s in every
+  case, and on every one of 40 noise seeds); with the paper's K_y = 5 the FBFN does (0.57 s
+  against 0.69 s). Both orders are asserted, through the sweep's own code
+  (etwrv/yaw_gain_sweep.py) too, so the claims in docs/control.md section 7 stay checked.
+- fig3's pitch and settle targets on every one of 12 noise seeds, with a margin (≤ 9.97°,
+  ≤ 2.95 s), for both networks.
 - The speed RMS of a single run is mostly sensor noise. Single runs scatter by about 0.5 mm/s
   from seed to seed, and either controller may be lower by a few 0.1 mm/s. So "no worse" is
   asserted as non-inferiority over noise seeds: for the paired difference d = fwnn − fbfn, the
@@ -35,7 +35,7 @@ from etwrv.yaw_gain_sweep import best_under, run_point
 pytestmark = pytest.mark.slow
 
 CASES = {"nominal": {}, "load40": {"load_mass_kg": 40.0}, "friction005": {"ground_friction": 0.05}}
-SEEDS = {"fig3": range(1, 13), "fig4": range(1, 41)}  # fig3 runs 16 s, fig4 5 s
+SEEDS = {"fig3": range(1, 41), "fig4": range(1, 41)}
 MARGIN_M_S = 0.0005
 
 
@@ -76,19 +76,50 @@ def test_fwnn_speed_rms_no_worse_than_fbfn(scenario: str, case: str) -> None:
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_yaw_settle_fbfn_faster_with_the_default_gains(case: str) -> None:
+def test_yaw_settle_fwnn_faster_with_the_default_gains(case: str) -> None:
+    """The default K_y = 7 (the FWNN's best point under the strictest specification)."""
     fwnn = metric("fig4", "fwnn", case, load_scenario("fig4").seed, "yaw_settle_s")
     fbfn = metric("fig4", "fbfn", case, load_scenario("fig4").seed, "yaw_settle_s")
-    assert fbfn < fwnn <= 1.25 * fbfn  # 0.564 s against 0.688 s: the target is missed
+    assert fwnn <= fbfn - 0.1  # 0.542 s against 0.702 s
 
 
-def test_yaw_settle_fwnn_faster_with_ky_7() -> None:
-    """The strictest specification's FWNN point (etwrv.yaw_gain_sweep), worst of the 3 cases."""
+@pytest.mark.parametrize("case", list(CASES))
+def test_yaw_settle_fwnn_faster_on_every_noise_seed(case: str) -> None:
+    for seed in SEEDS["fig4"]:
+        fwnn = metric("fig4", "fwnn", case, seed, "yaw_settle_s")
+        fbfn = metric("fig4", "fbfn", case, seed, "yaw_settle_s")
+        assert fwnn < fbfn, (case, seed, fwnn, fbfn)
+
+
+def test_yaw_settle_order_at_the_papers_ky_5() -> None:
+    """With the paper's K_y = 5 the FBFN settles first (its overshoot stays inside the band):
+    the order depends on the shared surface gains, docs/control.md section 7."""
+    fwnn = run_point("fwnn", 5.0, 1.8, 40.0)
+    fbfn = run_point("fbfn", 5.0, 1.8, 40.0)
+    assert fbfn["settle_s"] < fwnn["settle_s"] <= 1.25 * fbfn["settle_s"], (fwnn, fbfn)
+    assert fwnn["overshoot_rad"] < fbfn["overshoot_rad"] < 0.02  # 3.7 and 8.2 mrad
+
+
+def test_yaw_settle_at_ky_7_through_the_sweep() -> None:
+    """The sweep's own code at the default point (worst of the 3 cases) agrees."""
     fwnn = run_point("fwnn", 7.0, 1.8, 40.0)
     fbfn = run_point("fbfn", 7.0, 1.8, 40.0)
-    assert fwnn["settle_s"] <= fbfn["settle_s"] - 0.1, (fwnn, fbfn)  # 0.542 s against 0.706 s
-    assert fwnn["overshoot_rad"] <= 0.005 < 0.02 < fbfn["overshoot_rad"]  # 3.5 and 22.7 mrad
+    assert fwnn["settle_s"] <= fbfn["settle_s"] - 0.1, (fwnn, fbfn)  # 0.542 s against 0.702 s
+    assert fwnn["overshoot_rad"] <= 0.005 < 0.02 < fbfn["overshoot_rad"]  # 3.7 and 22.2 mrad
     assert fwnn["peak_rate_rad_s"] <= 2.2 and fwnn["max_torque_nm"] < 50.0
+
+
+@pytest.mark.parametrize("controller", ["fwnn", "fbfn"])
+@pytest.mark.parametrize("case", list(CASES))
+def test_fig3_targets_hold_on_every_noise_seed(controller: str, case: str) -> None:
+    """Pitch ≤ 10° and settle ≤ 3 s on seeds 1–12, not only on the shipped one (measured:
+    9.85–9.93° and 2.84–2.86 s at worst; before the feed-forward and the bumpless start, 3 of
+    36 fwnn runs passed 10° and 1 passed 3 s)."""
+    for seed in SEEDS["fig3"]:
+        m = _metrics("fig3", controller, case, seed)
+        assert m["max_abs_pitch_deg"] <= 9.97, (seed, m["max_abs_pitch_deg"])
+        assert m["speed_settle_s_max"] <= 2.95, (seed, m["speed_settle_s_max"])
+        assert m["speed_rms_err_m_s"] <= 0.03 and m["max_abs_torque_nm"] <= 50.0
 
 
 def test_best_under_picks_the_fastest_admissible_point() -> None:

@@ -1,12 +1,10 @@
 """Closed-loop targets of the in-process runs (true plant behind the sensor and drive models).
 
 Targets (issue 4): balanced; max |pitch| ≤ 10°; speed settle ≤ 3.0 s; speed RMS error ≤ 0.03 m/s;
-yaw settle ≤ 2.0 s; |torque| ≤ 50 N·m; FWNN no worse than FBFN. Where a controller does not
-reach a target, the test asserts what it does reach and docs/control.md (section 7) says so with
-the figure: the LQR's fig3 speed settle (3.83 s, the first half-period only). FWNN against FBFN:
-tests/test_fwnn_vs_fbfn.py.
-fig3's pitch peak meets 10° with almost no margin (9.94–9.99°): f2 = f4 = 0.5 alone need a
-7.6° lean, braking within 3 s about 2° more (tests/test_control_braking_bound.py).
+yaw settle ≤ 2.0 s; |torque| ≤ 50 N·m; FWNN no worse than FBFN. All three controllers meet them
+on the shipped seeds; FWNN against FBFN and the same targets over 40 noise seeds:
+tests/test_fwnn_vs_fbfn.py. fig3's pitch peak is 9.83–9.92° (shipped seed): f2 = f4 = 0.5 alone
+need a 7.6° lean, braking within 3 s about 2° more (tests/test_control_braking_bound.py).
 """
 
 from __future__ import annotations
@@ -58,7 +56,7 @@ def test_fwnn_fig4(case: str) -> None:
     assert m["yaw_settle_s"] <= 2.0
     assert m["max_abs_pitch_deg"] <= 10.0
     assert m["speed_rms_err_m_s"] <= 0.03
-    assert m["max_abs_torque_nm"] < 50.0  # the saturated yaw surface no longer hits the limit
+    assert m["max_abs_torque_nm"] < 50.0  # the saturated yaw surface does not hit the limit
 
 
 @pytest.mark.parametrize("scenario", ["fig3", "fig4"])
@@ -80,4 +78,4 @@ def test_lqr(scenario: str) -> None:
     assert m["speed_rms_err_m_s"] <= 0.03
     assert m["max_abs_pitch_deg"] <= 10.0
     if scenario == "fig3":
-        assert m["speed_settle_s_max"] <= 4.0  # misses 3.0: 3.83 s after the release
+        assert m["speed_settle_s_max"] <= 3.0  # 2.82 s; over noise seeds 3.0-3.6 s in 3 of 36

@@ -30,7 +30,7 @@ class ControlConfig:
     torque_limit_nm: float = 50.0  # per wheel
     fall_limit_rad: float = math.radians(30.0)
     speed_cmd_limit_m_s: float = 3.0
-    accel_limit_m_s2: float = 0.33  # speed-reference shaping (all controllers)
+    accel_limit_m_s2: float = 0.32  # speed-reference shaping (all controllers)
     # Feasible reference (control.md §4): the flat output p = v + κ·ω_p follows the rate-limited
     # command through a critically damped third-order filter (bandwidth below); θ*, ω*_p and v*
     # follow from it through the nominal model (k_a, κ). 0 = plain ramp, θ* = ω* = 0.
@@ -38,8 +38,13 @@ class ControlConfig:
     ref_accel_per_lean_m_s2_rad: float = 8.04  # k_a: ṗ = k_a·(θ_p − θ_static)
     ref_flat_rate_gain_m_rad: float = 1.129  # κ = −B2/B4
     ref_settled_m_s: float = 0.01  # the reference counts as moving until |target − p*| ≤ this
+    # C_θ feed-forward of the reference, the nominal model's equivalent control
+    # ΔC_θ = (ω̇* − A43·θ*)/B4: −A43/B4 per rad of θ*, 1/B4 per rad/s² of ω̇* (0, 0 = none).
+    ref_torque_per_lean_nm_rad: float = 275.4
+    ref_torque_per_pitch_accel_nm_s2_rad: float = -7.70
+    ref_start_from_state: int = 1  # 1: the reference starts at the estimated state (bumpless)
     hold_integral_while_ramping: int = 1  # 1: ∫v_e held while v* ramps (anti-windup), 0: never
-    ramp_integral_threshold_m_s: float = 0.12  # ... unless |v − v*| exceeds this
+    ramp_integral_threshold_m_s: float = 0.03  # ... unless |v − v*| exceeds this
     # Estimator.
     tilt_time_constant_s: float = 0.8  # complementary filter crossover
     accel_filter_time_constant_s: float = 0.03  # v̇ and ω̇_p used to correct the accelerometer
@@ -55,7 +60,7 @@ class ControlConfig:
     k6_nm_s_rad: float = 1115.0
     posture_boundary_layer: float = 0.1  # Φ of sat(S/Φ), rad/s
     # Yaw sliding law (eqs 11, 13).
-    ky: float = 5.0
+    ky: float = 7.0  # the paper: 5 (docs/control.md §4, §7)
     yaw_rate_limit_rad_s: float = 1.8  # s_y = ω_y + sat(K_y·θ_y,e, ±this): inside the gyro range
     k1_nm: float = 1.0
     k2_nm_s_rad: float = 40.0
@@ -117,8 +122,9 @@ class ControlConfig:
         for name in non_negative:
             if getattr(self, name) < 0.0:
                 raise ValueError(f"ControlConfig.{name}: must be >= 0, got {getattr(self, name)}")
-        if self.hold_integral_while_ramping not in (0, 1):
-            raise ValueError("ControlConfig.hold_integral_while_ramping: must be 0 or 1")
+        for name in ("hold_integral_while_ramping", "ref_start_from_state"):
+            if getattr(self, name) not in (0, 1):
+                raise ValueError(f"ControlConfig.{name}: must be 0 or 1")
         if not 0.0 <= self.yaw_gyro_weight <= 1.0:
             raise ValueError("ControlConfig.yaw_gyro_weight: must be in [0, 1]")
         if not 1 <= self.n_nodes <= 64 or not isinstance(self.n_nodes, int):

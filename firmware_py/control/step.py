@@ -7,10 +7,11 @@ safe: no allocation, no I/O, no clock. Order of one cycle:
 1. any non-finite input (or dt ≤ 0) → torque 0, FAULT_NONFINITE_INPUT, no state change;
 2. estimator update (docs/control.md); |θ̂_p| beyond the fall limit → torque 0, FAULT_FALL
    (latched until reset(): a fallen vehicle must not spin its wheels);
-3. speed-reference shaping: v* follows the rider command at ≤ accel_limit_m_s2; while v* ramps
-   the speed-error integral is held (anti-windup) unless |v − v*| > ramp_integral_threshold_m_s
-   (an unlearned disturbance must still be integrated away during a ramp);
-4. posture law → C_θ, yaw law → C_y;
+3. speed-reference shaping: v* follows the rider command at ≤ accel_limit_m_s2 (the feasible
+   reference of docs/control.md §4, started at the estimated state on the first cycle); while
+   v* ramps the speed-error integral is held (anti-windup) unless |v − v*| >
+   ramp_integral_threshold_m_s (an unlearned disturbance must still be integrated away);
+4. posture law → C_θ plus the reference's torque feed-forward, yaw law → C_y;
 5. mixer (eq 5) with balance priority: C_θ limited to ±2·T_max, C_y to the headroom left,
    C_L = (C_θ + C_y)/2, C_R = (C_θ − C_y)/2, so |C_L|, |C_R| ≤ T_max; FAULT_SATURATED when a
    limit acted; a non-finite result → torque 0, FAULT_NONFINITE_OUTPUT, laws reset.
@@ -87,6 +88,7 @@ class ControlStep:
         self.accel_ref_m_s3 = 0.0
         self.pitch_ref_rad = 0.0
         self.pitch_rate_ref_rad_s = 0.0
+        self.pitch_accel_ref_rad_s2 = 0.0
         self.yaw_err_rad = 0.0
         self.torque_pitch_nm = 0.0
         self.torque_yaw_nm = 0.0
@@ -106,9 +108,10 @@ class ControlStep:
 
         r → target at ≤ accel_limit (rate limit). Plain mode (ref_filter = 0): v* = r,
         θ* = ω* = 0. Otherwise the flat output p* (p = v + κ·ω_p has no non-minimum-phase
-        response: ṗ = k_a·(θ − θ_static)) follows r through (s/w + 1)⁻³, so ṗ*, p̈*, p⃛* are
-        continuous and p̈* ≤ accel_limit without overshoot; then θ* = p̈*/k_a, ω* = p⃛*/k_a
-        and v* = p* − κ·ω* (the wheel motion that the lean changes need)."""
+        response: ṗ = k_a·(θ − θ_static)) follows r through (s/w + 1)⁻³, so p*, ṗ*, p̈* are
+        continuous and |ṗ*| ≤ accel_limit without overshoot; then θ* = ṗ*/k_a, ω* = p̈*/k_a,
+        ω̇* = p⃛*/k_a (for the torque feed-forward) and v* = p* − κ·ω* (the wheel motion that
+        the lean changes need)."""
         c = self.config
         step = c.accel_limit_m_s2 * dt_s
         delta = target - self.ramp_ref_m_s
@@ -128,10 +131,23 @@ class ControlStep:
         inv_ka = 1.0 / c.ref_accel_per_lean_m_s2_rad
         self.pitch_ref_rad = self.flat_rate_ref_m_s2 * inv_ka
         self.pitch_rate_ref_rad_s = self.accel_ref_m_s3 * inv_ka
+        self.pitch_accel_ref_rad_s2 = jerk * inv_ka
         self.speed_ref_m_s = self.flat_ref_m_s - c.ref_flat_rate_gain_m_rad * (
             self.pitch_rate_ref_rad_s)
         gap = target - self.flat_ref_m_s
         return r != target or gap > c.ref_settled_m_s or gap < -c.ref_settled_m_s
+
+    def _start_reference_from_state(self) -> None:
+        """Bumpless start (first cycle after reset): the shaped reference begins at the
+        estimated state, r = p* − κ·ω* = v̂, θ* = θ̂_p, ω* = ω̂_p, instead of at rest and upright,
+        so a release away from upright is not a step in S."""
+        c = self.config
+        est = self.estimator
+        ka = c.ref_accel_per_lean_m_s2_rad
+        self.ramp_ref_m_s = est.speed_m_s
+        self.flat_ref_m_s = est.speed_m_s + c.ref_flat_rate_gain_m_rad * est.pitch_rate_rad_s
+        self.flat_rate_ref_m_s2 = ka * est.pitch_rad
+        self.accel_ref_m_s3 = ka * est.pitch_rate_rad_s
 
     @staticmethod
     def _zero(out: TorqueOutput, fault: int) -> None:
@@ -164,6 +180,8 @@ class ControlStep:
         lim = c.speed_cmd_limit_m_s
         target = cmd.speed_cmd_m_s
         target = -lim if target < -lim else (lim if target > lim else target)
+        if self.cycles == 1 and c.ref_start_from_state:
+            self._start_reference_from_state()
         ramping = self._shape_reference(target, dt_s)
         self.yaw_err_rad = est.yaw_rad - cmd.yaw_ref_rad
         far = abs(est.speed_m_s - self.speed_ref_m_s) > c.ramp_integral_threshold_m_s
@@ -173,6 +191,9 @@ class ControlStep:
             integrate=integrate, pitch_ref_rad=self.pitch_ref_rad,
             pitch_rate_ref_rad_s=self.pitch_rate_ref_rad_s,
         )
+        # Torque feed-forward of the reference (nominal model, the same for every controller).
+        c_pitch += (c.ref_torque_per_lean_nm_rad * self.pitch_ref_rad
+                    + c.ref_torque_per_pitch_accel_nm_s2_rad * self.pitch_accel_ref_rad_s2)
         c_yaw = self.yaw.update(self.yaw_err_rad, est.yaw_rate_rad_s, dt_s)
         fault = FAULT_NONE
         if not (math.isfinite(c_pitch) and math.isfinite(c_yaw)):

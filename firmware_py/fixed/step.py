@@ -86,6 +86,14 @@ class FixedControlStep:
         self.inv_ka = check_fits("ref_accel_per_lean_m_s2_rad",
                                  1.0 / c.ref_accel_per_lean_m_s2_rad, FRAC24)
         self.kappa = check_fits("ref_flat_rate_gain_m_rad", c.ref_flat_rate_gain_m_rad, FRAC24)
+        self.ka = check_fits("ref_accel_per_lean_m_s2_rad", c.ref_accel_per_lean_m_s2_rad,
+                             FRAC24)
+        # Feed-forward gains in Q16.16 (N·m per unit of the Q8.24 reference): torque Q16.16.
+        self.ff_lean = check_fits("ref_torque_per_lean_nm_rad", c.ref_torque_per_lean_nm_rad,
+                                  FRAC16)
+        self.ff_accel = check_fits("ref_torque_per_pitch_accel_nm_s2_rad",
+                                   c.ref_torque_per_pitch_accel_nm_s2_rad, FRAC16)
+        self.start_from_state = bool(c.ref_start_from_state)
         self.ref_settled = check_fits("ref_settled_m_s", c.ref_settled_m_s, FRAC24)
         self.hold_integral = bool(c.hold_integral_while_ramping)
         self.ramp_threshold = check_fits("ramp_integral_threshold_m_s",
@@ -138,6 +146,7 @@ class FixedControlStep:
         self.accel_ref = 0
         self.pitch_ref = 0
         self.pitch_rate_ref = 0
+        self.pitch_accel_ref = 0
         self.yaw_err = 0
         self.torque_pitch = 0
         self.torque_yaw = 0
@@ -178,9 +187,18 @@ class FixedControlStep:
         self.accel_ref = add(self.accel_ref, mul24(jerk, dt))
         self.pitch_ref = mul24(self.flat_rate_ref, self.inv_ka)
         self.pitch_rate_ref = mul24(self.accel_ref, self.inv_ka)
+        self.pitch_accel_ref = mul24(jerk, self.inv_ka)
         self.speed_ref = sub(self.flat_ref, mul24(self.kappa, self.pitch_rate_ref))
         gap = sub(target, self.flat_ref)
         return r != target or gap > self.ref_settled or gap < -self.ref_settled
+
+    def _start_reference_from_state(self) -> None:
+        """ControlStep._start_reference_from_state in Q8.24 (bumpless start)."""
+        est = self.estimator
+        self.ramp_ref = est.speed
+        self.flat_ref = add(est.speed, mul24(self.kappa, est.pitch_rate))
+        self.flat_rate_ref = mul24(self.ka, est.pitch)
+        self.accel_ref = mul24(self.ka, est.pitch_rate)
 
     @staticmethod
     def _zero(out: TorqueOutput, fault: int) -> None:
@@ -212,6 +230,8 @@ class FixedControlStep:
             return
         lim = self.speed_cmd_limit
         target = clamp(_q24(cmd.speed_cmd_m_s), -lim, lim)
+        if self.cycles == 1 and self.start_from_state:
+            self._start_reference_from_state()
         ramping = self._shape_reference(target, dt)
         self.yaw_err = sub(est.yaw, _q24(cmd.yaw_ref_rad))
         v_err = sub(est.speed, self.speed_ref)
@@ -220,6 +240,8 @@ class FixedControlStep:
         c_pitch = self.posture.update(pitch, est.pitch_rate, est.speed, self.speed_ref, dt,
                                       integrate=integrate, pitch_ref=self.pitch_ref,
                                       pitch_rate_ref=self.pitch_rate_ref)
+        c_pitch = add(c_pitch, add(mul24(self.ff_lean, self.pitch_ref),
+                                   mul24(self.ff_accel, self.pitch_accel_ref)))
         c_yaw = self.yaw.update(self.yaw_err, est.yaw_rate, dt)
         fault = FAULT_NONE
         t_max = self.t_max
