@@ -7,7 +7,7 @@ settle time is the first T after which |v| ≤ 0.04 m/s holds (1 s checked). Fea
 given T is a linear program (states and torques as variables, ZOH steps of 20 ms); the minimum T
 is found by bisection: 1.99 s at 10°, 2.57 s at 9.5°. So the 10° / 3.0 s pair of targets is not
 excluded by physics, but the margin is small for a feedback law that does not know the
-disturbance: the shipped design reaches 9.99° / 2.69 s (docs/control.md §7).
+disturbance: the shipped design reaches 9.90° / 2.83 s (docs/control.md §7).
 """
 
 from __future__ import annotations
