@@ -139,8 +139,8 @@ class ControlStep:
 
     def _start_reference_from_state(self) -> None:
         """Bumpless start (first cycle after reset): the shaped reference begins at the
-        estimated state, r = p* − κ·ω* = v̂, θ* = θ̂_p, ω* = ω̂_p, instead of at rest and upright,
-        so a release away from upright is not a step in S."""
+        estimated state, v* = r = v̂ (p* = v̂ + κ·ω̂_p), θ* = θ̂_p, ω* = ω̂_p, instead of at rest
+        and upright, so a release away from upright is not a step in S."""
         c = self.config
         est = self.estimator
         ka = c.ref_accel_per_lean_m_s2_rad
