@@ -33,10 +33,11 @@ DEFAULT_CHANNEL = "vcan0"
 STD_MASK = 0x7FF
 NODE_MASK = 0x7E0  # CAN Simple: the node ID bits of a standard ID
 
-# Drive -> host frames the controller listens to.
+# Drive -> host frames (every one the DBC lists; the controller listens to them all).
 DRIVE_TO_HOST: tuple[Cmd, ...] = (
-    Cmd.HEARTBEAT, Cmd.GET_MOTOR_ERROR, Cmd.GET_ENCODER_ERROR, Cmd.GET_ENCODER_ESTIMATES,
-    Cmd.GET_IQ, Cmd.GET_BUS_VOLTAGE_CURRENT, Cmd.GET_CONTROLLER_ERROR,
+    Cmd.HEARTBEAT, Cmd.GET_MOTOR_ERROR, Cmd.GET_ENCODER_ERROR, Cmd.GET_SENSORLESS_ERROR,
+    Cmd.GET_ENCODER_ESTIMATES, Cmd.GET_ENCODER_COUNT, Cmd.GET_IQ, Cmd.GET_SENSORLESS_ESTIMATES,
+    Cmd.GET_BUS_VOLTAGE_CURRENT, Cmd.GET_ADC_VOLTAGE, Cmd.GET_CONTROLLER_ERROR,
 )
 IMU_IDS: tuple[int, ...] = (0x174, 0x178, 0x17C)
 RIDER_CMD_ID = 0x1A0

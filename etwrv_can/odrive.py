@@ -17,16 +17,29 @@ class Cmd(IntEnum):
     ESTOP = 0x02
     GET_MOTOR_ERROR = 0x03
     GET_ENCODER_ERROR = 0x04
+    GET_SENSORLESS_ERROR = 0x05
+    SET_AXIS_NODE_ID = 0x06
     SET_AXIS_STATE = 0x07
     GET_ENCODER_ESTIMATES = 0x09
+    GET_ENCODER_COUNT = 0x0A
     SET_CONTROLLER_MODE = 0x0B
+    SET_INPUT_POS = 0x0C
     SET_INPUT_VEL = 0x0D
     SET_INPUT_TORQUE = 0x0E
     SET_LIMITS = 0x0F
+    START_ANTICOGGING = 0x10
+    SET_TRAJ_VEL_LIMIT = 0x11
+    SET_TRAJ_ACCEL_LIMITS = 0x12
+    SET_TRAJ_INERTIA = 0x13
     GET_IQ = 0x14
+    GET_SENSORLESS_ESTIMATES = 0x15
     REBOOT = 0x16
     GET_BUS_VOLTAGE_CURRENT = 0x17
     CLEAR_ERRORS = 0x18
+    SET_LINEAR_COUNT = 0x19
+    SET_POS_GAIN = 0x1A
+    SET_VEL_GAINS = 0x1B
+    GET_ADC_VOLTAGE = 0x1C
     GET_CONTROLLER_ERROR = 0x1D
 
 
@@ -36,24 +49,41 @@ CMD_NAMES: dict[Cmd, str] = {
     Cmd.ESTOP: "Estop",
     Cmd.GET_MOTOR_ERROR: "Get_Motor_Error",
     Cmd.GET_ENCODER_ERROR: "Get_Encoder_Error",
+    Cmd.GET_SENSORLESS_ERROR: "Get_Sensorless_Error",
+    Cmd.SET_AXIS_NODE_ID: "Set_Axis_Node_ID",
     Cmd.SET_AXIS_STATE: "Set_Axis_State",
     Cmd.GET_ENCODER_ESTIMATES: "Get_Encoder_Estimates",
+    Cmd.GET_ENCODER_COUNT: "Get_Encoder_Count",
     Cmd.SET_CONTROLLER_MODE: "Set_Controller_Mode",
+    Cmd.SET_INPUT_POS: "Set_Input_Pos",
     Cmd.SET_INPUT_VEL: "Set_Input_Vel",
     Cmd.SET_INPUT_TORQUE: "Set_Input_Torque",
     Cmd.SET_LIMITS: "Set_Limits",
+    Cmd.START_ANTICOGGING: "Start_Anticogging",
+    Cmd.SET_TRAJ_VEL_LIMIT: "Set_Traj_Vel_Limit",
+    Cmd.SET_TRAJ_ACCEL_LIMITS: "Set_Traj_Accel_Limits",
+    Cmd.SET_TRAJ_INERTIA: "Set_Traj_Inertia",
     Cmd.GET_IQ: "Get_Iq",
+    Cmd.GET_SENSORLESS_ESTIMATES: "Get_Sensorless_Estimates",
     Cmd.REBOOT: "Reboot",
     Cmd.GET_BUS_VOLTAGE_CURRENT: "Get_Bus_Voltage_Current",
     Cmd.CLEAR_ERRORS: "Clear_Errors",
+    Cmd.SET_LINEAR_COUNT: "Set_Linear_Count",
+    Cmd.SET_POS_GAIN: "Set_Pos_Gain",
+    Cmd.SET_VEL_GAINS: "Set_Vel_Gains",
+    Cmd.GET_ADC_VOLTAGE: "Get_ADC_Voltage",
     Cmd.GET_CONTROLLER_ERROR: "Get_Controller_Error",
 }
 
-# Drive -> host answers a remote (RTR) or zero-length request gets (firmware do_command).
+# Getters 0.5.6 answers only to a remote (RTR) or zero-length request (can_simple.cpp
+# do_command: ``if (msg.rtr || msg.len == 0)``).
 RTR_ANSWERED: frozenset[int] = frozenset({
-    Cmd.GET_MOTOR_ERROR, Cmd.GET_ENCODER_ERROR, Cmd.GET_ENCODER_ESTIMATES, Cmd.GET_IQ,
-    Cmd.GET_BUS_VOLTAGE_CURRENT, Cmd.GET_CONTROLLER_ERROR,
+    Cmd.GET_MOTOR_ERROR, Cmd.GET_ENCODER_ERROR, Cmd.GET_SENSORLESS_ERROR,
+    Cmd.GET_ENCODER_ESTIMATES, Cmd.GET_ENCODER_COUNT, Cmd.GET_IQ, Cmd.GET_SENSORLESS_ESTIMATES,
+    Cmd.GET_BUS_VOLTAGE_CURRENT,
 })
+# Getters 0.5.6 answers to any frame, whatever its RTR bit and length.
+ALWAYS_ANSWERED: frozenset[int] = frozenset({Cmd.GET_ADC_VOLTAGE, Cmd.GET_CONTROLLER_ERROR})
 
 
 class AxisState(IntEnum):

@@ -14,7 +14,13 @@ Bring-up, a non-blocking state machine stepped by ``poll(now_s)``::
                 the request shows CLOSED_LOOP_CONTROL --> RUNNING
                 heartbeat with an error, or no confirmation within step_timeout_s --> retry
                 (Clear_Errors, configure again), at most `retries` times --> FAILED
+    CLEARING: torque 0 every poll as well: 0.5.6 checks its watchdog in every state, so a drive
+              left unfed while its errors are cleared would latch WATCHDOG_TIMER_EXPIRED again.
     RUNNING: set_torque() every cycle. Heartbeat with an error or another state --> FAULT bits.
+             Keep-alive: when no torque went out for keepalive_period_s (the other axis is
+             still being brought up, so the loop sends no control torque yet), poll() sends the
+             last torque again (0 until the control law runs), so the watchdog of an axis
+             already in closed loop never expires while its partner retries.
     shutdown(): torque 0, Set_Axis_State(IDLE) --> STOPPING --heartbeat IDLE--> STOPPED
 
 What the safety logic reads: ``fault_bits`` (FAULT_DRIVE_ERROR, latched until ``restart``;
@@ -74,6 +80,9 @@ class OdriveClientConfig:
     heartbeat_timeout_s: float = 0.35  # 3.5 heartbeat periods at the 100 ms default
     step_timeout_s: float = 0.5  # per bring-up step before a retry
     retries: int = 3
+    # RUNNING without set_torque() for this long -> the last torque again (module docstring);
+    # well inside the drive watchdog (0.1 s here), well above one control period (2 ms).
+    keepalive_period_s: float = 0.02
 
     def __post_init__(self) -> None:
         if self.side not in ("left", "right"):
@@ -81,7 +90,8 @@ class OdriveClientConfig:
         if self.direction not in (1, -1):
             raise ValueError(f"direction must be +1 or -1, got {self.direction!r}")
         for name in ("gear_ratio", "torque_constant_nm_per_a", "current_limit_a",
-                     "velocity_limit_turns_s", "heartbeat_timeout_s", "step_timeout_s"):
+                     "velocity_limit_turns_s", "heartbeat_timeout_s", "step_timeout_s",
+                     "keepalive_period_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"OdriveClientConfig.{name} must be finite and > 0, got {value!r}")
@@ -153,6 +163,9 @@ class OdriveClient:
         self.wheel_rel_angle_rad = 0.0
         self.wheel_rel_rate_rad_s = 0.0
         self.motor_torque_cmd_nm = 0.0
+        self.keepalives = 0  # keep-alive torque frames sent in RUNNING
+        self._torque_sent_s = -math.inf
+        self._now_s = 0.0
         self._step_start_s = 0.0
         self._hb_since_step = False
 
@@ -261,6 +274,7 @@ class OdriveClient:
         return motor
 
     def _send_torque(self, motor_torque_nm: float) -> None:
+        self._torque_sent_s = self._now_s
         self.motor_torque_cmd_nm = motor_torque_nm
         self._torque.values.Input_Torque = motor_torque_nm
         self._send(self._torque.encode())
@@ -303,6 +317,7 @@ class OdriveClient:
 
     def poll(self, now_s: float) -> None:
         """Advance bring-up/shutdown and the heartbeat watchdog. Call once per cycle."""
+        self._now_s = now_s
         if self.heartbeats and now_s - self.last_heartbeat_s > self.config.heartbeat_timeout_s:
             self.fault_bits |= FAULT_HEARTBEAT_LOST
         state = self.state
@@ -314,7 +329,13 @@ class OdriveClient:
                     self._begin_step(now_s)
                 else:
                     self._configure(now_s)
+        elif state == ClientState.RUNNING:
+            if (not self.fault_bits
+                    and now_s - self._torque_sent_s >= self.config.keepalive_period_s):
+                self.keepalives += 1
+                self._send_torque(self.motor_torque_cmd_nm)
         elif state == ClientState.CLEARING:
+            self._send_torque(0.0)
             if self._hb_since_step and not self.axis_error:
                 self._configure(now_s)
             elif now_s - self._step_start_s > self.config.step_timeout_s:

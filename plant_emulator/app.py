@@ -107,7 +107,6 @@ class EmulatorApp:
         self.truth_tx = TruthTx(codec)
         self.dt_s = self.sim.dt_s
         self.duration_s = config.duration_s if config.duration_s is not None else plan.duration_s
-        self._torque_ids = tuple(n << 5 | Cmd.SET_INPUT_TORQUE for n in config.nodes)
         self._torque_seen = [False, False]
         self._status = codec.frame("CTRL_STATUS")
         self._acked = False  # the controller acknowledged the current sample
@@ -143,14 +142,14 @@ class EmulatorApp:
         if aid == CTRL_STATUS_ID:
             self._on_status(msg)
             return
-        if (aid & 0x1F) in _DRIVE_TO_HOST and not msg.is_remote_frame and len(msg.data) > 0:
+        if (aid & 0x1F) in _DRIVE_TO_HOST and not msg.is_remote_frame and len(msg.data) == 8:
             # A drive's own heartbeat, estimates or answer (udp_multicast loops our own frames
-            # back): not a command, so it must not feed the watchdog.
+            # back; they are all 8 bytes): not a command, so it must not feed the watchdog.
             return
         for i, axis in enumerate(self.sim.axes):
             if axis.on_frame(msg, self.sim_s):
                 self.last_frame_sim_s[i] = self.sim_s
-                if aid == self._torque_ids[i]:
+                if aid & 0x1F == Cmd.SET_INPUT_TORQUE:  # the node may have moved
                     self._torque_seen[i] = True
                 return
 

@@ -110,6 +110,7 @@ class DriveModel:
         self._pos_counts = 0.0
         self._vel_counts = 0.0
         self._last_motor_turns = 0.0
+        self._count_offset = 0  # Set_Linear_Count: count = floor(turns·cpr) + offset
 
     # ------------------------------------------------------------------ commands
     def command(self, motor_torque_nm: float) -> None:
@@ -169,6 +170,7 @@ class DriveModel:
             raise ValueError("DriveModel.reset_encoder: angle must be finite")
         turns = self._motor_per_wheel_turns * wheel_rel_angle_rad
         self._last_motor_turns = turns
+        self._count_offset = 0
         self.count = math.floor(turns * self._cpr)
         self._pos_counts = float(self.count)
         self._vel_counts = 0.0
@@ -191,8 +193,9 @@ class DriveModel:
         vel = self._vel_counts
         step_turns = (turns_end - turns_start) / n
         count = self.count
+        offset = self._count_offset
         for k in range(1, n + 1):
-            count = math.floor((turns_start + k * step_turns) * cpr)
+            count = math.floor((turns_start + k * step_turns) * cpr) + offset
             pos += t * vel
             delta = count - math.floor(pos)
             pos += kp_t * delta
@@ -205,3 +208,15 @@ class DriveModel:
         self._last_motor_turns = turns_end
         self.pos_estimate_turns = pos / cpr
         self.vel_estimate_turns_s = vel / cpr
+
+    @property
+    def count_in_cpr(self) -> int:
+        """The encoder count within one motor revolution, 0 .. counts_per_rev - 1."""
+        return self.count % self._cpr
+
+    def set_linear_count(self, count: int) -> None:
+        """ODrive Encoder::set_linear_count: shadow count and position estimate := ``count``."""
+        self._count_offset += count - self.count
+        self.count = count
+        self._pos_counts = float(count)
+        self.pos_estimate_turns = self._pos_counts / self._cpr

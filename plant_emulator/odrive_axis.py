@@ -1,25 +1,33 @@
 """Drive end of ODrive CAN Simple 0.5.6: one emulated axis on top of ``DriveModel``. I/O-free.
 
-Behaviour follows the 0.5.6 firmware (Firmware/communication/can/can_simple.cpp, axis.cpp):
+Every message of the official 0.5.6 DBC is handled as the 0.5.6 firmware does
+(Firmware/communication/can/can_simple.cpp, MotorControl/axis.cpp and main.cpp at fw-v0.5.6);
+the deliberate differences are the table in docs/can.md.
 
-* every frame addressed to the node feeds the watchdog (``do_command`` calls
-  ``watchdog_feed()`` first); the watchdog is checked in CLOSED_LOOP_CONTROL only, and expiry
-  sets Axis_Error WATCHDOG_TIMER_EXPIRED and drops the axis to IDLE. Timeout 0 disables it.
-* Set_Axis_State CLOSED_LOOP_CONTROL is refused while an axis error is present (the axis stays
-  IDLE, the error stays), and with INVALID_STATE when the axis is not calibrated. IDLE is always
-  honoured. States this emulation does not model (calibrations, homing, ...) and unknown numbers
-  are refused with INVALID_STATE. UNDEFINED (0) is "no request".
-* Set_Input_Torque stores the setpoint in any state (as the firmware does); torque reaches the
-  motor only in CLOSED_LOOP_CONTROL with TORQUE_CONTROL + PASSTHROUGH. In other control or input
-  modes the emulation applies no torque (it has no velocity/position loop; documented limit).
-  A non-finite setpoint is ignored and counted (``rejected_inputs``).
-* Set_Limits -> DriveModel current and velocity limits (non-finite/negative ignored, counted).
-* Estop -> Axis_Error ESTOP_REQUESTED, IDLE. Clear_Errors clears all error words, state kept.
-  Reboot -> silent for ``reboot_time_s``, then power-on state (IDLE, no errors, start-up modes
-  and limits). Note: on a real two-axis board Clear_Errors and Reboot act on both axes.
-* Heartbeat every ``heartbeat_period_s`` (100 ms), encoder estimates every
-  ``encoder_period_s`` (default 2 ms = the control rate; 0 = only on request or through
-  ``publish_estimates``) and answers to remote (RTR) or zero-length requests of the Get_* commands.
+* Every frame addressed to the node feeds the watchdog (``do_command`` calls
+  ``watchdog_feed()`` first). The watchdog is checked on every tick in every state (main.cpp
+  ``watchdog_check``): expiry sets Axis_Error WATCHDOG_TIMER_EXPIRED and the axis is IDLE, so a
+  powered drive that nobody talks to shows that error. Timeout 0 disables it.
+* Setters read their signals from a zero-filled 8-byte buffer and check no length (can_simple.cpp
+  ``can_getSignal``): Set_Axis_State with DLC 1 and Set_Input_Torque with DLC 4 act. Set_Input_Vel
+  and Set_Input_Pos also write the torque setpoint (their feed-forward), as in 0.5.6.
+* Getters: 0x03 0x04 0x05 0x09 0x0A 0x14 0x15 0x17 answer a remote (RTR) or zero-length frame;
+  0x1C (GPIO number in byte 0; GPIO >= 17 is silent) and 0x1D answer any frame. No sensorless
+  estimator is modelled: Sensorless_Error 0, estimates 0.0. Get_Encoder_Count is the encoder
+  model's shadow count and count in CPR (int32 on the wire).
+* Set_Axis_State: every request clears INVALID_STATE first (axis.cpp); CLOSED_LOOP_CONTROL is
+  refused while an axis error is present (the axis stays IDLE, the error stays) and with
+  INVALID_STATE when the axis is not calibrated. IDLE is always honoured; calibrations, homing and
+  unknown numbers set INVALID_STATE (not modelled). UNDEFINED (0) is "no request".
+* Torque reaches the motor only in CLOSED_LOOP_CONTROL with TORQUE_CONTROL + PASSTHROUGH (no
+  velocity/position loop is modelled). Non-finite setpoints are ignored and counted.
+* Estop -> ESTOP_REQUESTED, IDLE. Clear_Errors clears this axis' error words, state kept.
+  Set_Axis_Node_ID moves the node (frames, answers and heartbeats on the new ID at once).
+  Reboot -> silent for ``reboot_time_s`` (no heartbeat, estimate or answer, frames ignored), then
+  the power-on state: IDLE, no errors, the configured node ID, start-up modes and limits, linear
+  count 0 (an incremental encoder restarts from 0).
+* Heartbeat every ``heartbeat_period_s``, encoder estimates every ``encoder_period_s`` (0 = only
+  on request or through ``publish_estimates``).
 
 Driving it: the emulator main calls ``on_frame(msg, now_s)`` for each received frame,
 ``poll(now_s)`` for periodic frames and the watchdog, ``update(dt_s)`` for the applied wheel
@@ -34,11 +42,37 @@ from collections.abc import Callable
 import can
 
 from etwrv_can.codec import Codec, FrameCodec, SignalValues
-from etwrv_can.odrive import RTR_ANSWERED, AxisError, AxisState, Cmd, ControlMode, InputMode
+from etwrv_can.odrive import (
+    ALWAYS_ANSWERED,
+    CMD_NAMES,
+    RTR_ANSWERED,
+    AxisError,
+    AxisState,
+    Cmd,
+    ControlMode,
+    InputMode,
+)
 from plant_emulator.drive import DriveModel
 
 TWO_PI = 2.0 * math.pi
+GPIO_COUNT = 17  # ODrive v3 board.h: GPIO0 (dummy) .. GPIO16
 SendFn = Callable[[can.Message], None]
+_ZERO8 = bytes(8)
+_GETTERS = (Cmd.GET_MOTOR_ERROR, Cmd.GET_ENCODER_ERROR, Cmd.GET_SENSORLESS_ERROR,
+            Cmd.GET_ENCODER_COUNT, Cmd.GET_IQ, Cmd.GET_SENSORLESS_ESTIMATES,
+            Cmd.GET_BUS_VOLTAGE_CURRENT, Cmd.GET_ADC_VOLTAGE, Cmd.GET_CONTROLLER_ERROR)
+_SETTERS = (Cmd.SET_AXIS_NODE_ID, Cmd.SET_AXIS_STATE, Cmd.SET_CONTROLLER_MODE, Cmd.SET_INPUT_POS,
+            Cmd.SET_INPUT_VEL, Cmd.SET_INPUT_TORQUE, Cmd.SET_LIMITS, Cmd.SET_TRAJ_VEL_LIMIT,
+            Cmd.SET_TRAJ_ACCEL_LIMITS, Cmd.SET_TRAJ_INERTIA, Cmd.SET_LINEAR_COUNT,
+            Cmd.SET_POS_GAIN, Cmd.SET_VEL_GAINS)
+# Controller/trajectory settings stored but not modelled: signal name -> 0.5.6 default.
+_STORED_DEFAULTS = {"Traj_Vel_Limit": 2.0, "Traj_Accel_Limit": 0.5, "Traj_Decel_Limit": 0.5,
+                    "Traj_Inertia": 0.0, "Pos_Gain": 20.0, "Vel_Gain": 1.0 / 6.0,
+                    "Vel_Integrator_Gain": 1.0 / 3.0}
+_STORED_BY_CMD: dict[int, tuple[str, ...]] = {Cmd.SET_TRAJ_VEL_LIMIT: ("Traj_Vel_Limit",),
+                  Cmd.SET_TRAJ_ACCEL_LIMITS: ("Traj_Accel_Limit", "Traj_Decel_Limit"),
+                  Cmd.SET_TRAJ_INERTIA: ("Traj_Inertia",), Cmd.SET_POS_GAIN: ("Pos_Gain",),
+                  Cmd.SET_VEL_GAINS: ("Vel_Gain", "Vel_Integrator_Gain")}
 
 
 class OdriveAxisEmulator:
@@ -58,6 +92,7 @@ class OdriveAxisEmulator:
         reboot_time_s: float = 0.2,
         startup_control_mode: ControlMode = ControlMode.POSITION_CONTROL,
         startup_input_mode: InputMode = InputMode.PASSTHROUGH,
+        adc_voltage_v: float = 0.0,
     ) -> None:
         for name, value in (
             ("heartbeat_period_s", heartbeat_period_s),
@@ -67,6 +102,8 @@ class OdriveAxisEmulator:
         ):
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        self._max_node_id = codec.max_odrive_node_id
+        self.configured_node_id = node_id  # the node after power-on (Set_Axis_Node_ID is not saved)
         self.node_id = node_id
         self.drive = drive
         self._send_fn = send
@@ -75,46 +112,47 @@ class OdriveAxisEmulator:
         self.watchdog_timeout_s = watchdog_timeout_s
         self.calibrated = calibrated
         self.bus_voltage_v = bus_voltage_v
+        self.adc_voltage_v = adc_voltage_v
         self.reboot_time_s = reboot_time_s
         self._startup_modes = (startup_control_mode, startup_input_mode)
         self._startup_limits = (drive.current_limit_a, drive.vel_limit_turns_s)
         self._hb = codec.odrive("Heartbeat", node_id)
         self._enc = codec.odrive("Get_Encoder_Estimates", node_id)
         self._answers: dict[int, FrameCodec] = {
-            Cmd.GET_MOTOR_ERROR: codec.odrive("Get_Motor_Error", node_id),
-            Cmd.GET_ENCODER_ERROR: codec.odrive("Get_Encoder_Error", node_id),
-            Cmd.GET_CONTROLLER_ERROR: codec.odrive("Get_Controller_Error", node_id),
-            Cmd.GET_IQ: codec.odrive("Get_Iq", node_id),
-            Cmd.GET_BUS_VOLTAGE_CURRENT: codec.odrive("Get_Bus_Voltage_Current", node_id),
-        }
-        self._rx: dict[int, FrameCodec] = {
-            Cmd.SET_AXIS_STATE: codec.odrive("Set_Axis_State", node_id),
-            Cmd.SET_CONTROLLER_MODE: codec.odrive("Set_Controller_Mode", node_id),
-            Cmd.SET_INPUT_TORQUE: codec.odrive("Set_Input_Torque", node_id),
-            Cmd.SET_INPUT_VEL: codec.odrive("Set_Input_Vel", node_id),
-            Cmd.SET_LIMITS: codec.odrive("Set_Limits", node_id),
-        }
+            c: codec.odrive(CMD_NAMES[c], node_id) for c in _GETTERS}
+        self._rx: dict[int, FrameCodec] = {c: codec.odrive(CMD_NAMES[c], node_id) for c in _SETTERS}
+        self._tx_codecs = (self._hb, self._enc, *self._answers.values())
+        self._rxbuf = bytearray(8)
+        self.stored: dict[str, float] = dict(_STORED_DEFAULTS)
         self.tx_errors = 0
-        self.rx_bad_dlc = 0
+        self.rx_bad_dlc = 0  # frames longer than 8 bytes (classic CAN cannot carry them)
+        self.rx_short = 0  # setters shorter than 8 bytes, read zero-filled as 0.5.6 does
+        self.rx_rtr_setters = 0  # remote frames of setters: ignored (docs/can.md)
         self.rejected_inputs = 0
         self.frames_handled = 0
+        self.anticogging_requests = 0
+        self.reboots = 0
         self._power_on(0.0)
 
     def _power_on(self, now_s: float) -> None:
+        self._move_to(self.configured_node_id)
         self.state = AxisState.IDLE
         self.axis_error = 0
         self.motor_error = 0
         self.encoder_error = 0
         self.controller_error = 0
+        self.sensorless_error = 0
         self.control_mode, self.input_mode = self._startup_modes
         self.input_torque_nm = 0.0
         self.input_vel_turns_s = 0.0
+        self.input_pos_turns = 0.0
+        self.stored.update(_STORED_DEFAULTS)
         self.drive.set_current_limit_a(self._startup_limits[0])
         self.drive.set_vel_limit_turns_s(self._startup_limits[1])
         self.drive.command(0.0)
         self.drive.enabled = False
         self._booting_until_s = -math.inf
-        self._last_feed_s = now_s
+        self._last_feed_s = now_s  # Axis::apply_config feeds the watchdog at start-up
         self._next_heartbeat_s = now_s
         self._next_encoder_s = now_s
 
@@ -124,6 +162,12 @@ class OdriveAxisEmulator:
             self._send_fn(msg)
         except can.CanError:
             self.tx_errors += 1
+
+    def _move_to(self, node_id: int) -> None:
+        self.node_id = node_id
+        base = node_id << 5
+        for fc in self._tx_codecs:
+            fc.set_arbitration_id(base | (fc.arbitration_id & 0x1F))
 
     def _go_idle(self) -> None:
         self.state = AxisState.IDLE
@@ -159,35 +203,49 @@ class OdriveAxisEmulator:
         cmd = arb & 0x1F
         self._last_feed_s = now_s  # every frame to the axis feeds the watchdog
         self.frames_handled += 1
+        rtr = msg.is_remote_frame
+        data = msg.data
+        n = 0 if rtr or data is None else len(data)
         if cmd in RTR_ANSWERED:
-            if msg.is_remote_frame or msg.dlc == 0:
+            if rtr or n == 0:
                 self._answer(cmd)
             return True
-        if msg.is_remote_frame:
+        if cmd in ALWAYS_ANSWERED:
+            if cmd != Cmd.GET_ADC_VOLTAGE or (data[0] if n else 0) < GPIO_COUNT:
+                self._answer(cmd)
             return True
         if cmd == Cmd.ESTOP:
             self._set_axis_error(AxisError.ESTOP_REQUESTED)
         elif cmd == Cmd.CLEAR_ERRORS:
-            self.axis_error = self.motor_error = self.encoder_error = self.controller_error = 0
+            self.axis_error = self.motor_error = self.encoder_error = 0
+            self.controller_error = self.sensorless_error = 0
         elif cmd == Cmd.REBOOT:
             self._power_on(now_s)
             self._booting_until_s = now_s + self.reboot_time_s
+            self.reboots += 1
+        elif cmd == Cmd.START_ANTICOGGING:
+            self.anticogging_requests += 1  # calibration not modelled (docs/can.md)
         elif cmd in self._rx:
-            fc = self._rx[cmd]
-            if not fc.decode(msg.data):
+            if rtr:
+                self.rx_rtr_setters += 1
+                return True
+            if n > 8:
                 self.rx_bad_dlc += 1
                 return True
+            buf = self._rxbuf
+            if n < 8:
+                buf[0:8] = _ZERO8
+                self.rx_short += 1
+            buf[0:n] = data
+            fc = self._rx[cmd]
+            fc.decode(buf)
             self._on_setter(cmd, fc.values, now_s)
         self._apply_command()
         return True
 
     def _on_setter(self, cmd: int, v: SignalValues, now_s: float) -> None:
         if cmd == Cmd.SET_INPUT_TORQUE:
-            torque = v.Input_Torque
-            if math.isfinite(torque):
-                self.input_torque_nm = torque
-            else:
-                self.rejected_inputs += 1
+            self._set_torque(v.Input_Torque)
         elif cmd == Cmd.SET_AXIS_STATE:
             self._request_state(int(v.Axis_Requested_State), now_s)
         elif cmd == Cmd.SET_CONTROLLER_MODE:
@@ -210,17 +268,50 @@ class OdriveAxisEmulator:
             else:
                 self.rejected_inputs += 1
         elif cmd == Cmd.SET_INPUT_VEL:
-            vel = v.Input_Vel
-            if math.isfinite(vel):
-                self.input_vel_turns_s = vel
+            self._set_vel(v.Input_Vel)
+            self._set_torque(v.Input_Torque_FF)
+        elif cmd == Cmd.SET_INPUT_POS:
+            if math.isfinite(v.Input_Pos):
+                self.input_pos_turns = v.Input_Pos
+            else:
+                self.rejected_inputs += 1
+            self._set_vel(v.Vel_FF)
+            self._set_torque(v.Torque_FF)
+        elif cmd == Cmd.SET_AXIS_NODE_ID:
+            node = v.Axis_Node_ID
+            if 0 <= node <= self._max_node_id:
+                self._move_to(node)
+            else:  # 0.5.6 takes any number and becomes unreachable; refused here
+                self.rejected_inputs += 1
+        elif cmd == Cmd.SET_LINEAR_COUNT:
+            self.drive.set_linear_count(int(v.Position))
+        else:
+            for name in _STORED_BY_CMD[cmd]:
+                x = getattr(v, name)
+                if math.isfinite(x):
+                    self.stored[name] = x
+                else:
+                    self.rejected_inputs += 1
+
+    def _set_torque(self, torque_nm: float) -> None:
+        if math.isfinite(torque_nm):
+            self.input_torque_nm = torque_nm
+        else:
+            self.rejected_inputs += 1
+
+    def _set_vel(self, vel_turns_s: float) -> None:
+        if math.isfinite(vel_turns_s):
+            self.input_vel_turns_s = vel_turns_s
+        else:
+            self.rejected_inputs += 1
 
     def _request_state(self, requested: int, now_s: float) -> None:
         if requested == AxisState.UNDEFINED:
             return
+        self.axis_error &= ~AxisError.INVALID_STATE  # axis.cpp: auto-clear on a new request
         if requested == AxisState.IDLE:
             self._go_idle()
-            return
-        if requested == AxisState.CLOSED_LOOP_CONTROL:
+        elif requested == AxisState.CLOSED_LOOP_CONTROL:
             if not self.calibrated:
                 self._set_axis_error(AxisError.INVALID_STATE)
             elif self.axis_error:
@@ -228,9 +319,8 @@ class OdriveAxisEmulator:
             else:
                 self.state = AxisState.CLOSED_LOOP_CONTROL
                 self._last_feed_s = now_s
-            return
-        # Calibration, homing, lock-in spin, ... are not modelled; unknown numbers are invalid.
-        self._set_axis_error(AxisError.INVALID_STATE)
+        else:  # calibration, homing, lock-in spin, ... are not modelled; unknown numbers invalid
+            self._set_axis_error(AxisError.INVALID_STATE)
 
     # ------------------------------------------------------------------ transmit
     def _answer(self, cmd: int) -> None:
@@ -239,23 +329,36 @@ class OdriveAxisEmulator:
             return
         fc = self._answers[cmd]
         v = fc.values
+        drive = self.drive
         if cmd == Cmd.GET_MOTOR_ERROR:
             v.Motor_Error = self.motor_error
         elif cmd == Cmd.GET_ENCODER_ERROR:
             v.Encoder_Error = self.encoder_error
+        elif cmd == Cmd.GET_SENSORLESS_ERROR:
+            v.Sensorless_Error = self.sensorless_error
         elif cmd == Cmd.GET_CONTROLLER_ERROR:
             v.Controller_Error = self.controller_error
+        elif cmd == Cmd.GET_ENCODER_COUNT:  # int32 two's complement on the wire
+            v.Shadow_Count = drive.count & 0xFFFFFFFF
+            v.Count_in_CPR = drive.count_in_cpr
         elif cmd == Cmd.GET_IQ:
-            v.Iq_Setpoint = self.drive.iq_setpoint_a
-            v.Iq_Measured = self.drive.iq_measured_a
+            v.Iq_Setpoint = drive.iq_setpoint_a
+            v.Iq_Measured = drive.iq_measured_a
+        elif cmd == Cmd.GET_SENSORLESS_ESTIMATES:
+            v.Sensorless_Pos_Estimate = 0.0
+            v.Sensorless_Vel_Estimate = 0.0
+        elif cmd == Cmd.GET_ADC_VOLTAGE:
+            v.ADC_Voltage = self.adc_voltage_v
         else:
-            power_w = self.drive.torque_estimate_nm * self.drive.vel_estimate_turns_s * TWO_PI
+            power_w = drive.torque_estimate_nm * drive.vel_estimate_turns_s * TWO_PI
             v.Bus_Voltage = self.bus_voltage_v
             v.Bus_Current = power_w / self.bus_voltage_v if self.bus_voltage_v > 0 else 0.0
         self._send(fc.encode())
 
     def publish_heartbeat(self) -> None:
-        """Send one heartbeat now."""
+        """Send one heartbeat now (nothing while rebooting)."""
+        if self.booting:
+            return
         v = self._hb.values
         v.Axis_Error = self.axis_error
         v.Axis_State = self.state
@@ -266,7 +369,10 @@ class OdriveAxisEmulator:
         self._send(self._hb.encode())
 
     def publish_estimates(self) -> None:
-        """Send one Get_Encoder_Estimates now (lockstep mode publishes sample k with this)."""
+        """Send one Get_Encoder_Estimates now (lockstep publishes sample k with this; nothing
+        while rebooting)."""
+        if self.booting:
+            return
         v = self._enc.values
         v.Pos_Estimate = self.drive.pos_estimate_turns
         v.Vel_Estimate = self.drive.vel_estimate_turns_s
@@ -278,10 +384,11 @@ class OdriveAxisEmulator:
             if now_s < self._booting_until_s:
                 return
             self._power_on(now_s)
+            self.drive.set_linear_count(0)
         if (
-            self.state == AxisState.CLOSED_LOOP_CONTROL
-            and self.watchdog_timeout_s > 0.0
+            self.watchdog_timeout_s > 0.0
             and now_s - self._last_feed_s > self.watchdog_timeout_s
+            and not self.axis_error & AxisError.WATCHDOG_TIMER_EXPIRED
         ):
             self._set_axis_error(AxisError.WATCHDOG_TIMER_EXPIRED)
             self._apply_command()

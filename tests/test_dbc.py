@@ -16,8 +16,7 @@ from etwrv_can.codec import Codec
 from etwrv_can.dbc import dbc_path, load_database
 from firmware_py import signals
 
-REFERENCE = (Path(__file__).resolve().parents[2] / "shared" / "reference"
-             / "odrive-cansimple-0.5.6.dbc")
+REFERENCE = Path(__file__).resolve().parent / "data" / "odrive-cansimple-0.5.6.dbc"
 DB = load_database()
 CODEC = Codec(DB)
 pytestmark = pytest.mark.skipif(not REFERENCE.is_file(), reason="official ODrive DBC not present")
@@ -42,7 +41,7 @@ MENDED_UNITS = {("Set_Input_Vel", "Input_Vel"): "rev/s", ("Set_Input_Vel", "Inpu
 def test_dbc_is_found_and_loads() -> None:
     assert dbc_path().name == "etwrv.dbc"
     assert dbc_path().is_file()
-    assert len(DB.messages) == 36
+    assert len(DB.messages) == 62
 
 
 def test_cantools_dump_works() -> None:
@@ -114,8 +113,12 @@ def test_drive_frames_agree_with_official(name: str, data: st.DataObject) -> Non
     for s in ref_msg.signals:
         if s.is_float:
             values[s.name] = data.draw(st.floats(width=32, allow_nan=False, allow_infinity=False))
-        else:  # within the official (narrower) width, so both files can carry it
-            values[s.name] = data.draw(st.integers(0, (1 << s.length) - 1))
+        else:  # raw values within the official (narrower) width, so both files can carry it
+            lo, hi = ((-(1 << (s.length - 1)), (1 << (s.length - 1)) - 1) if s.is_signed
+                      else (0, (1 << s.length) - 1))
+            raw = data.draw(st.integers(lo, hi))
+            values[s.name] = raw if s.scale == 1 else ref_msg.get_signal_by_name(
+                s.name).conversion.raw_to_scaled(raw)
     # Official -> ours: a command the official file encodes is understood by our codec.
     frame = ref_msg.encode(values, strict=False)
     fc = CODEC.odrive(name.split("_", 1)[1], ours.frame_id >> 5)

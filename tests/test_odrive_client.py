@@ -126,7 +126,10 @@ def test_shutdown_torque_zero_then_idle(rig: Rig) -> None:
     assert [m.arbitration_id & 0x1F for m in first] == [0x0E, 0x07]
     assert CODEC.odrive("Set_Input_Torque", 0).decode(first[0].data)
     assert rig.client.state == ClientState.STOPPED
-    assert rig.emu.state == AxisState.IDLE and rig.emu.axis_error == 0
+    # Nobody feeds an IDLE drive after an orderly stop: 0.5.6 checks the watchdog in every state,
+    # so WATCHDOG_TIMER_EXPIRED is the only error it may show (and it is IDLE).
+    assert rig.emu.state == AxisState.IDLE
+    assert rig.emu.axis_error & ~AxisError.WATCHDOG_TIMER_EXPIRED == 0
 
 
 def test_error_details_requested_by_rtr(rig: Rig) -> None:

@@ -18,8 +18,7 @@ from etwrv_can.odrive import AxisError, AxisState, Cmd, ControlMode, InputMode
 from plant_emulator.drive import DriveModel, DriveParams
 from plant_emulator.odrive_axis import OdriveAxisEmulator
 
-REF_PATH = (Path(__file__).resolve().parents[2] / "shared" / "reference"
-            / "odrive-cansimple-0.5.6.dbc")
+REF_PATH = Path(__file__).resolve().parent / "data" / "odrive-cansimple-0.5.6.dbc"
 
 
 def _ref() -> Database | None:
@@ -247,12 +246,13 @@ def test_periodic_frames_and_heartbeat_content() -> None:
     b.emu.publish_heartbeat()
     hb = CODEC.odrive("Heartbeat", 3)
     assert hb.decode(b.last(Cmd.HEARTBEAT).data)
+    # Unfed for 1 s: the watchdog fired in IDLE too (0.5.6 checks it in every state).
     assert (hb.values.Axis_Error, hb.values.Axis_State, hb.values.Motor_Error_Flag) == (
-        AxisError.ESTOP_REQUESTED, AxisState.IDLE, 1)
+        AxisError.ESTOP_REQUESTED | AxisError.WATCHDOG_TIMER_EXPIRED, AxisState.IDLE, 1)
     if REF is not None:  # and the official DBC reads the same
         d = _as_dict(REF.decode_message(3 << 5 | 1, bytes(b.last(Cmd.HEARTBEAT).data),
                                         decode_choices=False))
-        assert (d["Axis_Error"], d["Axis_State"], d["Motor_Error_Flag"]) == (0x4000, 1, 1)
+        assert (d["Axis_Error"], d["Axis_State"], d["Motor_Error_Flag"]) == (0x4800, 1, 1)
 
 
 @pytest.mark.parametrize("cmd", [Cmd.GET_MOTOR_ERROR, Cmd.GET_ENCODER_ERROR,
@@ -284,7 +284,7 @@ def test_ignores_other_nodes_error_and_extended_frames() -> None:
                                           is_extended_id=True), 0.0)
     assert b.emu.on_frame(can.Message(arbitration_id=3 << 5 | 7, data=bytes(2),
                                       is_extended_id=False), 0.0)
-    assert b.emu.rx_bad_dlc == 1
+    assert b.emu.rx_short == 1  # read zero-filled as 0.5.6 does: state 0 = no request
     # A remote frame for a setter is taken (feeds the watchdog) but changes nothing.
     assert b.emu.on_frame(can.Message(arbitration_id=3 << 5 | 7, is_remote_frame=True,
                                       is_extended_id=False, dlc=8), 0.0)
