@@ -148,7 +148,8 @@ def run_two_process(
     limit_s = timeout_s if timeout_s is not None else 120.0 + 20.0 * scenario.duration_s
     recorder = None
     if bus_log is not None:
-        recorder = BusRecorder(_open_recorder_bus(config), out / bus_log)
+        recorder = BusRecorder(_open_recorder_bus(config), out / bus_log,
+                               sample_period_s=1.0 / rate if mode == "lockstep" else None)
         recorder.start()
     ctrl_log = (out / "controller.log").open("wb")
     emu_log = (out / "emulator.log").open("wb")
