@@ -110,3 +110,61 @@ class Rig:
     def close(self) -> None:
         self.host_bus.shutdown()
         self.drive_bus.shutdown()
+
+
+class ThreadedAxis:
+    """One emulated axis on its own bus, driven in real time by a small loop in a thread.
+
+    For clients that block or run their own event loop (third-party ODrive libraries): every
+    ``dt_s`` of wall time the loop hands the received frames to the axis, polls it (heartbeat,
+    estimates, watchdog), advances the drive and turns a free wheel of inertia
+    ``inertia_kg_m2`` with the applied torque, whose angle the encoder then measures.
+    """
+
+    def __init__(self, bus: can.BusABC, node_id: int = 0, watchdog_timeout_s: float = 0.5,
+                 encoder_period_s: float = 0.01, inertia_kg_m2: float = 0.05,
+                 dt_s: float = 0.002) -> None:
+        import threading
+
+        self.bus = bus
+        self.drive = DriveModel(DriveParams())
+        self.emu = OdriveAxisEmulator(CODEC, node_id, self.drive, bus.send,
+                                      encoder_period_s=encoder_period_s,
+                                      watchdog_timeout_s=watchdog_timeout_s)
+        self.lock = threading.Lock()  # hold it to read or change the axis from the test
+        self._inertia = inertia_kg_m2
+        self._dt = dt_s
+        self.angle_rad = 0.0
+        self.rate_rad_s = 0.0
+        self.received: list[can.Message] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="emulated-axis", daemon=True)
+
+    def __enter__(self) -> ThreadedAxis:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self.bus.shutdown()
+
+    def _run(self) -> None:
+        import time
+
+        t0 = time.monotonic()
+        next_s = t0
+        while not self._stop.is_set():
+            next_s += self._dt
+            while (msg := self.bus.recv(timeout=max(0.0, next_s - time.monotonic()))) is not None:
+                with self.lock:
+                    self.received.append(msg)
+                    self.emu.on_frame(msg, time.monotonic() - t0)
+                if time.monotonic() >= next_s:
+                    break
+            with self.lock:
+                self.emu.poll(time.monotonic() - t0)
+                torque = self.emu.update(self._dt)
+                self.rate_rad_s += torque / self._inertia * self._dt
+                self.angle_rad += self.rate_rad_s * self._dt
+                self.emu.measure(self.angle_rad, self._dt)
