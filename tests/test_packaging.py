@@ -57,7 +57,7 @@ def built_wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Build the wheel (no network: no build isolation) from a copy of the declared sources."""
     config = _pyproject()
     src = tmp_path_factory.mktemp("src")
-    for name in ("pyproject.toml", "setup.py", "README.md"):
+    for name in ("pyproject.toml", "setup.py", "README.md", "LICENSE"):
         shutil.copy2(REPO / name, src / name)
     for root in sorted(_source_roots(config)):
         shutil.copytree(REPO / root, src / root,
@@ -130,6 +130,9 @@ def test_wheel_holds_the_dbc_scenarios_and_console_scripts(built_wheel: Path) ->
         for init in sorted((REPO / package).rglob("__init__.py")):
             relative = init.relative_to(REPO).as_posix()
             assert relative in names, f"package {init.parent.relative_to(REPO)} is not in the wheel"
+            typed = (init.parent / "py.typed").relative_to(REPO).as_posix()
+            assert typed in names, f"{typed} is not in the wheel (PEP 561)"
+    assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names), "no LICENSE in the wheel"
     scripts = dict(entry_points["console_scripts"]) if "console_scripts" in entry_points else {}
     assert set(CONSOLE_SCRIPTS) <= set(scripts), f"console scripts in the wheel: {scripts}"
 
