@@ -13,13 +13,14 @@ import uuid
 import can
 
 from etwrv_can.codec import Codec
-from etwrv_can.link import controller_filters, emulator_filters
+from etwrv_can.link import DRIVE_TO_HOST, controller_filters, emulator_filters
 from firmware_py.odrive_client import OdriveClient, OdriveClientConfig
 from firmware_py.signals import Measurements
 from plant_emulator.drive import DriveModel, DriveParams
 from plant_emulator.odrive_axis import OdriveAxisEmulator
 
 CODEC = Codec()
+_DRIVE_TO_HOST = frozenset(int(c) for c in DRIVE_TO_HOST)
 INTERFACES = ["virtual"] + (["socketcan"] if os.environ.get("TEST_SOCKETCAN") == "1" else [])
 
 
@@ -157,6 +158,9 @@ class ThreadedAxis:
         while not self._stop.is_set():
             next_s += self._dt
             while (msg := self.bus.recv(timeout=max(0.0, next_s - time.monotonic()))) is not None:
+                if (msg.arbitration_id & 0x1F in _DRIVE_TO_HOST and not msg.is_remote_frame
+                        and len(msg.data) == 8):
+                    continue  # our own answer looped back by udp_multicast (as plant_emulator)
                 with self.lock:
                     self.received.append(msg)
                     self.emu.on_frame(msg, time.monotonic() - t0)

@@ -19,6 +19,7 @@ velocity, error bits), never how long anything took.
 from __future__ import annotations
 
 import asyncio
+import json
 import time
 import uuid
 from collections.abc import Callable
@@ -28,6 +29,7 @@ import can
 import pytest
 from odrive_rig import ThreadedAxis
 
+from etwrv.twoprocess import embedded_bus_config
 from etwrv_can.odrive import AxisError, AxisState, Cmd
 
 odrive_can = pytest.importorskip("odrive_can")
@@ -36,6 +38,17 @@ pyodrivecan = pytest.importorskip("pyodrivecan")
 
 def _channel() -> str:
     return f"third-party-{uuid.uuid4().hex}"
+
+
+# The same session on python-can's in-process bus and on the embedded bus of `etwrv run`
+# (udp_multicast, a group and port of the test's own).
+INTERFACES = ("virtual", "udp_multicast")
+
+
+def _bus_config(interface: str) -> dict[str, object]:
+    if interface == "virtual":
+        return {"interface": "virtual", "channel": _channel()}
+    return embedded_bus_config()
 
 
 def _wait(axis: ThreadedAxis, cond: Callable[[], bool], timeout_s: float = 5.0) -> bool:
@@ -49,13 +62,18 @@ def _wait(axis: ThreadedAxis, cond: Callable[[], bool], timeout_s: float = 5.0) 
 
 
 # ---------------------------------------------------------------------- odrive-can
-def test_odrive_can_full_cycle() -> None:
+@pytest.mark.parametrize("interface", INTERFACES)
+def test_odrive_can_full_cycle(interface: str) -> None:
     import odrive_can.odrive as od
 
     od.dbc = od.get_dbc("odrive-cansimple-0.5.6")  # the package's own copy of the 0.5.6 DBC
-    channel = _channel()
-    with ThreadedAxis(can.Bus(interface="virtual", channel=channel)) as axis:
-        asyncio.run(_odrive_can_session(od, can.Bus(interface="virtual", channel=channel), axis))
+    config = _bus_config(interface)
+    # Estimates on request only (encoder_rate_ms = 0): odrive-can matches an answer by its ID
+    # alone, so a cyclic estimate that lands in its one-slot answer queue would be taken as the
+    # answer of the next request (a race of the library, seen as KeyError 'Iq_Setpoint').
+    bus = can.Bus(**config)  # type: ignore[arg-type]
+    with ThreadedAxis(bus, encoder_period_s=0.0) as axis:
+        asyncio.run(_odrive_can_session(od, can.Bus(**config), axis))  # type: ignore[arg-type]
 
 
 async def _feed(drv: object, torque_nm: float, seconds: float) -> None:
@@ -117,19 +135,18 @@ async def _odrive_can_session(od: object, bus: can.BusABC, axis: ThreadedAxis) -
 
 
 # ---------------------------------------------------------------------- pyodrivecan
-@pytest.fixture
-def pyodrive(tmp_path: Path) -> tuple[object, ThreadedAxis, str]:
-    channel = _channel()
+@pytest.mark.parametrize("interface", INTERFACES)
+def test_pyodrivecan_full_cycle(interface: str, tmp_path: Path,
+                                monkeypatch: pytest.MonkeyPatch) -> None:
+    config = _bus_config(interface)
+    if "port" in config:  # pyodrivecan cannot pass a port: python-can's CAN_CONFIG can
+        monkeypatch.setenv("CAN_CONFIG", json.dumps({"port": config["port"]}))
     pyodrivecan.ODriveCAN.can_setup_done = True  # skip its Raspberry Pi `sudo ip link` set-up
-    axis = ThreadedAxis(can.Bus(interface="virtual", channel=channel))
-    return channel, axis, str(tmp_path / "odrive_data.db")  # type: ignore[return-value]
-
-
-def test_pyodrivecan_full_cycle(pyodrive: tuple[str, ThreadedAxis, str]) -> None:
-    channel, axis, db = pyodrive
+    axis = ThreadedAxis(can.Bus(**config))  # type: ignore[arg-type]
     with axis:
         emu = axis.emu
-        od = pyodrivecan.ODriveCAN(nodeID=0, canBusID=channel, canBusType="virtual", database=db)
+        od = pyodrivecan.ODriveCAN(nodeID=0, canBusID=config["channel"], canBusType=interface,
+                                   database=str(tmp_path / "odrive_data.db"))
         od.clear_errors()  # DLC 1 (0.6's identify byte): 0.5.6 clears all the same
         od.set_controller_mode("torque_control")
         od.setAxisState("closed_loop_control")  # DLC 1; blocks until a heartbeat answers
