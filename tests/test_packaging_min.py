@@ -56,8 +56,8 @@ def test_constraints_pin_every_lower_bound_exactly() -> None:
 
 def test_build_system_pins_the_lower_bound_too() -> None:
     setuptools = [r for r in PYPROJECT["build-system"]["requires"] if r.startswith("setuptools")]
-    assert setuptools == ["setuptools>=77"]  # the SPDX licence expression needs it
-    assert _lower_bounds()["setuptools"] == "77"
+    assert setuptools == ["setuptools>=77.0.1"]  # the SPDX licence expression (77.0.0: yanked)
+    assert _lower_bounds()["setuptools"] == "77.0.1"
 
 
 def test_spdx_licence_and_its_file() -> None:
