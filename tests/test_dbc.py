@@ -16,11 +16,10 @@ from etwrv_can.codec import Codec
 from etwrv_can.dbc import dbc_path, load_database
 from firmware_py import signals
 
-REFERENCE = (Path(__file__).resolve().parents[2] / "shared" / "reference"
-             / "odrive-cansimple-0.5.6.dbc")
+# The official ODrive 0.5.6 DBC, vendored beside the tests (tests/data/README.md: source, MIT).
+REFERENCE = Path(__file__).resolve().parent / "data" / "odrive-cansimple-0.5.6.dbc"
 DB = load_database()
 CODEC = Codec(DB)
-pytestmark = pytest.mark.skipif(not REFERENCE.is_file(), reason="official ODrive DBC not present")
 
 
 def _ref() -> Database:
@@ -97,7 +96,7 @@ def test_drive_layouts_bit_compatible_with_official() -> None:
     assert seen_mended == set(MENDED_LENGTHS)
 
 
-_REF = _ref() if REFERENCE.is_file() else None
+_REF = _ref()
 _DRIVE_NAMES = [m.name for m in DB.messages
                 if m.name.startswith("Axis") and m.length and not m.name.endswith("Estop")]
 
@@ -187,3 +186,12 @@ def test_priorities() -> None:
     assert drive_max < ids["IMU_TX1"] < ids["IMU_TX2"] < ids["IMU_TX3"] < ids["RIDER_CMD"]
     assert ids["RIDER_CMD"] < ids["CTRL_STATUS"] < ids["PLANT_TRUTH"]
     assert ids["PLANT_TRUTH"] == max(ids.values())
+
+
+def test_vendored_reference_is_the_official_file() -> None:
+    """tests/data holds the official file unchanged (tests/data/README.md gives its hash)."""
+    import hashlib
+
+    digest = hashlib.sha256(REFERENCE.read_bytes()).hexdigest()
+    assert digest == "4db07a4cef0ee1a87cfbfc779cabd7db3176072c688a694e3b8842c2dd9bcb55"
+    assert digest in (REFERENCE.parent / "README.md").read_text(encoding="utf-8")

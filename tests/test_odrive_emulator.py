@@ -18,13 +18,11 @@ from etwrv_can.odrive import AxisError, AxisState, Cmd, ControlMode, InputMode
 from plant_emulator.drive import DriveModel, DriveParams
 from plant_emulator.odrive_axis import OdriveAxisEmulator
 
-REF_PATH = (Path(__file__).resolve().parents[2] / "shared" / "reference"
-            / "odrive-cansimple-0.5.6.dbc")
+# The official ODrive 0.5.6 DBC, vendored beside the tests (tests/data/README.md: source, MIT).
+REF_PATH = Path(__file__).resolve().parent / "data" / "odrive-cansimple-0.5.6.dbc"
 
 
 def _ref() -> Database | None:
-    if not REF_PATH.is_file():
-        return None
     db = cantools.database.load_file(str(REF_PATH))
     assert isinstance(db, Database)
     return db

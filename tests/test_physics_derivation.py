@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-pytest.importorskip("sympy")
+pytest.importorskip("sympy", reason="the symbolic derivation needs sympy (the test extra)")
 
 SCRIPT = Path(__file__).resolve().parents[1] / "tools" / "derive_dynamics.py"
 
