@@ -12,47 +12,87 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from etwrv_can.cliargs import (
+    bus_error,
+    default_of,
+    int_range,
+    package_version,
+    positive_float,
+    positive_int,
+)
 from etwrv_can.link import add_bus_arguments, controller_filters, open_bus_from_args
+from firmware_py.app import AppConfig
 from firmware_py.control.config import CONTROLLERS, ControlConfig
 from firmware_py.fixed.select import BACKENDS
 from firmware_py.loop import TRIGGERS, apply_realtime_setup
 from firmware_py.safety import SafetyConfig
 
 LOG = logging.getLogger("firmware_py")
+PROG = "etwrv-controller"
+EXIT_BAD_ARGUMENTS = 2  # also: the bus cannot be opened (the exit codes: docs/processes.md)
+NODE_ID = int_range(0, 63)  # CAN Simple's 6 node bits; the codec refuses the ones that collide
+
+
+def _app(name: str) -> Any:
+    return default_of(AppConfig, name)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The controller's command line."""
+    """The controller's command line (every default read from AppConfig / SafetyConfig)."""
     p = argparse.ArgumentParser(
-        prog="etwrv-controller",
+        prog=PROG,
         description="Balance controller firmware for the two-wheeled vehicle, on CAN.",
+        epilog="Exit status: 0 orderly stop, 2 bad arguments or no bus, 3 ended by a fault "
+               "(docs/processes.md).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
+    p.add_argument("--version", action="version", version=f"{PROG} {package_version()}")
     add_bus_arguments(p)
-    p.add_argument("--trigger", choices=TRIGGERS, default="timer")
-    p.add_argument("--rate-hz", type=float, default=500.0)
-    p.add_argument("--controller", choices=CONTROLLERS, default="fwnn")
-    p.add_argument("--backend", choices=BACKENDS, default="float",
+    p.add_argument("--trigger", choices=TRIGGERS, default=_app("trigger"),
+                   help="timer: own clock at --rate-hz; sync: one cycle per sensor sample "
+                        "(lockstep)")
+    p.add_argument("--rate-hz", type=positive_float, default=_app("rate_hz"),
+                   help="control rate [Hz], 10..10000")
+    p.add_argument("--controller", choices=CONTROLLERS, default=_app("controller"),
+                   help="control law")
+    p.add_argument("--backend", choices=BACKENDS, default=_app("backend"),
                    help="control-step arithmetic: float, or fixed (the Q-format twin)")
     p.add_argument("--config", type=Path, default=None,
-                   help="ControlConfig as TOML (a [control] table or top level) or JSON")
-    p.add_argument("--left-node", type=int, default=0)
-    p.add_argument("--right-node", type=int, default=1)
-    p.add_argument("--left-direction", type=int, choices=(1, -1), default=1)
-    p.add_argument("--right-direction", type=int, choices=(1, -1), default=1)
-    p.add_argument("--status-rate-hz", type=float, default=100.0)
-    p.add_argument("--vel-limit-turns-s", type=float, default=400.0,
-                   help="Set_Limits velocity limit (see docs/processes.md: torque-mode clamp)")
-    p.add_argument("--sensor-timeout-cycles", type=int, default=3)
-    p.add_argument("--sync-timeout-s", type=float, default=0.5)
-    p.add_argument("--arming-timeout-s", type=float, default=10.0)
+                   help="ControlConfig as TOML (a [control] table or top level) or JSON; "
+                        "default: ControlConfig's defaults")
+    p.add_argument("--left-node", type=NODE_ID, default=_app("left_node"),
+                   help="ODrive node ID of the left axis")
+    p.add_argument("--right-node", type=NODE_ID, default=_app("right_node"),
+                   help="ODrive node ID of the right axis")
+    p.add_argument("--left-direction", type=int, choices=(1, -1), default=_app("left_direction"),
+                   help="sign from motor-positive to wheel-forward, left axis")
+    p.add_argument("--right-direction", type=int, choices=(1, -1),
+                   default=_app("right_direction"),
+                   help="sign from motor-positive to wheel-forward, right axis")
+    p.add_argument("--status-rate-hz", type=positive_float, default=_app("status_rate_hz"),
+                   help="CTRL_STATUS rate [Hz], at most --rate-hz")
+    p.add_argument("--vel-limit-turns-s", type=positive_float,
+                   default=_app("vel_limit_turns_s"),
+                   help="Set_Limits velocity limit [turn/s] (docs/processes.md: torque-mode "
+                        "clamp)")
+    p.add_argument("--sensor-timeout-cycles", type=positive_int,
+                   default=default_of(SafetyConfig, "sensor_timeout_cycles"),
+                   help="sensor sample older than this many cycles -> sensor timeout [cycles]")
+    p.add_argument("--sync-timeout-s", type=positive_float, default=_app("sync_timeout_s"),
+                   help="sync trigger: no sample for this long -> sensor timeout [s, wall]")
+    p.add_argument("--arming-timeout-s", type=positive_float,
+                   default=default_of(SafetyConfig, "arming_timeout_s"),
+                   help="both axes must reach closed loop within this time [s]")
     p.add_argument("--exit-on-safe", action="store_true",
                    help="exit once SAFE/FAULT is reached and IDLE was sent")
-    p.add_argument("--max-runtime-s", type=float, default=None)
-    p.add_argument("--stats-out", type=Path, default=None)
+    p.add_argument("--max-runtime-s", type=positive_float, default=_app("max_runtime_s"),
+                   help="stop after this long [s]; default: until signalled")
+    p.add_argument("--stats-out", type=Path, default=None,
+                   help="write counters, latencies, final state and exit code here (JSON)")
     p.add_argument("--trace-out", type=Path, default=None,
                    help="per-cycle CSV: estimates, state, faults, torques, latency")
     p.add_argument("--no-realtime", action="store_true", help="skip SCHED_FIFO/mlockall")
-    p.add_argument("-v", "--verbose", action="store_true")
+    p.add_argument("-v", "--verbose", action="store_true", help="log at INFO (default WARNING)")
     return p
 
 
@@ -68,12 +108,17 @@ def load_control_config(path: Path | None) -> ControlConfig:
     return ControlConfig.from_mapping(table)
 
 
+def _error(message: str) -> int:
+    print(f"{PROG}: error: {message}", file=sys.stderr)
+    return EXIT_BAD_ARGUMENTS
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="controller %(levelname)s %(message)s")
-    from firmware_py.app import AppConfig, ControllerApp
+    from firmware_py.app import ControllerApp
 
     try:
         control = load_control_config(args.config)
@@ -92,15 +137,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             record_trace=args.trace_out is not None or args.stats_out is not None,
         )
     except (OSError, ValueError, tomllib.TOMLDecodeError) as exc:
-        print(f"etwrv-controller: error: {exc}", file=sys.stderr)
-        return 2
+        return _error(str(exc))
     try:
         bus = open_bus_from_args(
             args, can_filters=controller_filters((args.left_node, args.right_node)))
     except Exception as exc:
-        print(f"etwrv-controller: error: cannot open the bus: {exc}", file=sys.stderr)
-        return 2
-    app = ControllerApp(bus, config)
+        return _error(bus_error(exc, args.interface, args.channel))
+    try:
+        app = ControllerApp(bus, config)
+    except ValueError as exc:  # a setting only the protocol ends check (e.g. a node ID)
+        bus.shutdown()
+        return _error(str(exc))
     denied: list[str] = []
     if not args.no_realtime:
         denied = apply_realtime_setup()
@@ -114,6 +161,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         rc = app.run()
     finally:
         bus.shutdown()
+    exit_code = 0 if app.stop_requested else rc
     if args.trace_out is not None:
         import numpy as np
 
@@ -124,10 +172,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.stats_out is not None:
         stats = app.stats()
         stats["realtime_not_permitted"] = denied
+        stats["exit_code"] = exit_code
+        stats["stopped_by_signal"] = bool(app.stop_requested)
         args.stats_out.write_text(json.dumps(stats, indent=1))
     LOG.info("exit: %s after %d cycles", app.safety.state.name, app.loop.stats.cycles)
+    if exit_code != 0:
+        print(f"{PROG}: ended in {app.safety.state.name}: cause 0x{app.safety.cause:03x}, "
+              f"faults 0x{app.safety.fault:03x} (docs/safety.md), exit {exit_code}",
+              file=sys.stderr)
     logging.shutdown()
-    return 0 if app.stop_requested else rc
+    return exit_code
 
 
 if __name__ == "__main__":

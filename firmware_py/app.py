@@ -254,7 +254,8 @@ class ControllerApp:
         self.latched_cycle = cycle
         self._latched_mono_s = mono_s
         self.send_status(cycle)
-        LOG.warning(
+        LOG.log(  # an orderly stop (no cause) is news, not a warning; a fault is
+            logging.WARNING if self.safety.cause else logging.INFO,
             "%s at cycle %d: cause 0x%03x, faults 0x%03x; torque 0 and IDLE sent",
             self.safety.state.name, cycle, self.safety.cause, self.safety.fault,
         )

@@ -8,41 +8,90 @@ import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from can.typechecking import CanFilter
 
+from etwrv_can.cliargs import (
+    bus_error,
+    default_of,
+    int_range,
+    nonnegative_float,
+    package_version,
+    positive_float,
+)
 from etwrv_can.link import CTRL_STATUS_ID, add_bus_arguments, emulator_filters, open_bus_from_args
 from plant_emulator.app import MODES, EmulatorApp, EmulatorConfig, apply_realtime_priority
 from plant_emulator.scenario_io import PlanError, load_plan
 
 LOG = logging.getLogger("plant_emulator")
+PROG = "etwrv-emulator"
+EXIT_BAD_ARGUMENTS = 2  # also: the bus cannot be opened (the exit codes: docs/processes.md)
+NODE_ID = int_range(0, 63)  # CAN Simple's 6 node bits; the codec refuses the ones that collide
+
+
+def _cfg(name: str) -> Any:
+    return default_of(EmulatorConfig, name)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The emulator's command line."""
+    """The emulator's command line (every default read from EmulatorConfig)."""
     p = argparse.ArgumentParser(
-        prog="etwrv-emulator",
+        prog=PROG,
         description="Two ODrive axes, an IMU and the rider over the vehicle dynamics, on CAN.",
+        epilog="Exit status: 0 the scenario played to its end, 2 bad arguments or no bus, 3 the "
+               "controller never armed / was never heard (docs/processes.md).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
+    p.add_argument("--version", action="version", version=f"{PROG} {package_version()}")
     add_bus_arguments(p)
-    p.add_argument("--scenario", required=True, help="shipped name, .toml or .json path")
-    p.add_argument("--mode", choices=MODES, default="realtime")
-    p.add_argument("--out", type=Path, default=None, help="folder for the trace and summary")
-    p.add_argument("--left-node", type=int, default=0)
-    p.add_argument("--right-node", type=int, default=1)
-    p.add_argument("--left-direction", type=int, choices=(1, -1), default=1)
-    p.add_argument("--right-direction", type=int, choices=(1, -1), default=1)
-    p.add_argument("--watchdog-timeout-s", type=float, default=0.1)
-    p.add_argument("--lockstep-timeout-s", type=float, default=0.5)
-    p.add_argument("--stand-timeout-s", type=float, default=30.0)
-    p.add_argument("--duration-s", type=float, default=None)
-    p.add_argument("--tail-s", type=float, default=0.0,
-                   help="keep running this long after the scenario's end")
+    p.add_argument("--scenario", required=True,
+                   help="shipped name (fig3, fig4), a .toml file or a run's scenario.json")
+    p.add_argument("--mode", choices=MODES, default=_cfg("mode"),
+                   help="realtime: physics on its own clock; lockstep: the emulator is the clock")
+    p.add_argument("--out", type=Path, default=None,
+                   help="folder for emulator_trace.csv and emulator.json; default: none written")
+    nodes = _cfg("nodes")
+    directions = _cfg("directions")
+    p.add_argument("--left-node", type=NODE_ID, default=nodes[0],
+                   help="ODrive node ID of the left axis")
+    p.add_argument("--right-node", type=NODE_ID, default=nodes[1],
+                   help="ODrive node ID of the right axis")
+    p.add_argument("--left-direction", type=int, choices=(1, -1), default=directions[0],
+                   help="sign from motor-positive to wheel-forward, left axis")
+    p.add_argument("--right-direction", type=int, choices=(1, -1), default=directions[1],
+                   help="sign from motor-positive to wheel-forward, right axis")
+    p.add_argument("--watchdog-timeout-s", type=positive_float,
+                   default=_cfg("watchdog_timeout_s"),
+                   help="axis watchdog: no Set_Input_Torque for this long -> IDLE [s]")
+    p.add_argument("--lockstep-timeout-s", type=positive_float,
+                   default=_cfg("lockstep_timeout_s"),
+                   help="lockstep: wait at most this long for the controller's cycle [s, wall]")
+    p.add_argument("--stand-timeout-s", type=positive_float, default=_cfg("stand_timeout_s"),
+                   help="give up (exit 3) when the controller has not armed by then [s]")
+    p.add_argument("--duration-s", type=positive_float, default=_cfg("duration_s"),
+                   help="scenario duration [s]; default: the scenario's own")
+    p.add_argument("--tail-s", type=nonnegative_float, default=_cfg("tail_s"),
+                   help="keep running this long after the scenario's end [s]")
     p.add_argument("--no-truth", action="store_true", help="do not send PLANT_TRUTH frames")
     p.add_argument("--no-realtime", action="store_true",
                    help="realtime mode without SCHED_FIFO (lockstep never asks for it)")
-    p.add_argument("-v", "--verbose", action="store_true")
+    p.add_argument("-v", "--verbose", action="store_true", help="log at INFO (default WARNING)")
     return p
+
+
+def _error(message: str) -> int:
+    print(f"{PROG}: error: {message}", file=sys.stderr)
+    return EXIT_BAD_ARGUMENTS
+
+
+# Why the emulator ended without playing the scenario, and what to check (exit 3).
+_HINTS = {
+    "no controller on the bus": "start etwrv-controller with --trigger sync on the same bus "
+                                "(interface, channel and, for udp_multicast, the port)",
+    "controller never armed": "the controller must bring both axes to closed loop: are its "
+                              "--left-node/--right-node these nodes, is it on the same bus?",
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -59,17 +108,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             lockstep_timeout_s=args.lockstep_timeout_s, stand_timeout_s=args.stand_timeout_s,
             duration_s=args.duration_s, send_truth=not args.no_truth, tail_s=args.tail_s,
         )
-    except (PlanError, ValueError) as exc:
-        print(f"etwrv-emulator: error: {exc}", file=sys.stderr)
-        return 2
+    except (PlanError, ValueError, OSError) as exc:
+        return _error(str(exc))
     status: CanFilter = {"can_id": CTRL_STATUS_ID, "can_mask": 0x7FF, "extended": False}
-    filters = [*emulator_filters(config.nodes), status]
     try:
+        filters = [*emulator_filters(config.nodes), status]
         bus = open_bus_from_args(args, can_filters=filters)
     except Exception as exc:
-        print(f"etwrv-emulator: error: cannot open the bus: {exc}", file=sys.stderr)
-        return 2
-    app = EmulatorApp(bus, plan, config)
+        return _error(bus_error(exc, args.interface, args.channel))
+    try:
+        app = EmulatorApp(bus, plan, config)
+    except ValueError as exc:  # a setting only the protocol ends check (e.g. a node ID)
+        bus.shutdown()
+        return _error(str(exc))
     if config.mode == "realtime" and not args.no_realtime:
         apply_realtime_priority()
 
@@ -86,6 +137,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.out is not None:
         app.write_outputs(args.out)
     LOG.info("done: %s, %d samples", app.end_reason, app.k)
+    if rc != 0:
+        hint = _HINTS.get(app.end_reason, "see emulator.json and -v")
+        print(f"{PROG}: ended without playing the scenario ({app.end_reason} within "
+              f"--stand-timeout-s {config.stand_timeout_s:g} s): {hint}; exit {rc}",
+              file=sys.stderr)
     return rc
 
 
