@@ -13,7 +13,12 @@ Keys (all present, None where not applicable):
   last second of each half-period for a square wave);
 - yaw_settle_s: time from the start until |yaw error| stays ≤ 0.02 rad (0.0 if it never left
   the band; the duration if it is outside the band at the end);
-- max_abs_torque_nm: largest commanded wheel torque; deadline_misses; faults (names).
+- max_abs_torque_nm: largest commanded wheel torque; deadline_misses; faults (names);
+- interrupted: the run was stopped by a signal (Ctrl-C) before its end; the other keys then
+  describe what was complete.
+
+:func:`exit_code` turns metrics into the exit status of ``etwrv run`` and of the compose
+``report`` (one table: docs/processes.md), :func:`outcome` says why in words.
 """
 
 from __future__ import annotations
@@ -48,7 +53,15 @@ METRIC_KEYS: tuple[str, ...] = (
     "max_abs_torque_nm",
     "deadline_misses",
     "faults",
+    "interrupted",
 )
+
+# Exit statuses of a run (docs/processes.md, "Exit codes").
+EXIT_OK = 0  # completed, balanced, no fault latched
+EXIT_INCOMPLETE = 1  # a process failed or the run timed out (no metrics)
+EXIT_BAD_ARGUMENTS = 2  # bad arguments, scenario file, or a bus that cannot be opened
+EXIT_FELL_OR_FAULT = 3  # completed, but it fell or a fault latched (the controller's 3 too)
+EXIT_INTERRUPTED = 130  # Ctrl-C / SIGINT (128 + 2); metrics.json has "interrupted": true
 
 # Fault bits that mean something went wrong (FAULT_SATURATED is informational).
 _FAULT_NAMES = {
@@ -91,7 +104,7 @@ def compute_metrics(
     fault_names = list(dict.fromkeys(faults))
     out: dict[str, Any] = dict.fromkeys(METRIC_KEYS)
     out.update(scenario=scenario.name, mode=mode, controller=controller, cycles=n,
-               deadline_misses=int(deadline_misses))
+               deadline_misses=int(deadline_misses), interrupted=False)
     if n == 0:
         out.update(balanced=False, duration_s=0.0, faults=[*fault_names, "empty_trace"])
         return out
@@ -136,3 +149,47 @@ def compute_metrics(
         fault_names.append("stopped_early")
     out["faults"] = fault_names
     return out
+
+
+def interrupted_metrics(scenario: Scenario, mode: str, controller: str, why: str
+                        ) -> dict[str, Any]:
+    """The metrics of a run interrupted before anything was complete."""
+    out: dict[str, Any] = dict.fromkeys(METRIC_KEYS)
+    out.update(scenario=scenario.name, mode=mode, controller=controller, balanced=False,
+               cycles=0, faults=["stopped_early"], interrupted=True, note=why)
+    return out
+
+
+def _controller_exit(metrics: dict[str, Any]) -> int | None:
+    processes = metrics.get("processes") or {}
+    code = processes.get("controller_exit")
+    if code is None:  # the compose report: the controller wrote its own status
+        code = (processes.get("controller") or {}).get("exit_code")
+    return None if code is None else int(code)
+
+
+def outcome(metrics: dict[str, Any]) -> tuple[int, str]:
+    """(exit status, one line saying why) of a run's metrics.
+
+    130 when interrupted; 3 when it did not stay balanced, a fault latched (``faults``), or the
+    controller process itself ended with a non-zero status (a fault it latched, e.g. after the
+    emulator stopped); else 0.
+    """
+    if metrics.get("interrupted"):
+        return EXIT_INTERRUPTED, "interrupted before the end (the metrics cover what was complete)"
+    problems: list[str] = []
+    if not metrics.get("balanced"):
+        problems.append(f"not balanced (max |pitch| {metrics.get('max_abs_pitch_deg')} deg)")
+    if metrics.get("faults"):
+        problems.append("faults: " + ", ".join(map(str, metrics["faults"])))
+    ctrl = _controller_exit(metrics)
+    if ctrl not in (None, 0):
+        problems.append(f"the controller exited {ctrl}")
+    if problems:
+        return EXIT_FELL_OR_FAULT, "; ".join(problems)
+    return EXIT_OK, "balanced"
+
+
+def exit_code(metrics: dict[str, Any]) -> int:
+    """The exit status of a run with these metrics (see :func:`outcome`)."""
+    return outcome(metrics)[0]

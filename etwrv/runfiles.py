@@ -110,3 +110,83 @@ def fault_names(trace: Trace) -> list[str]:
         name for bit, name in sorted(FAULT_BITS.items())
         if seen & bit and bit != signals.FAULT_SATURATED
     ]
+
+
+# ---------------------------------------------------------------------- run folders
+# A run writes into a fresh hidden folder beside its target and renames it into place when it
+# is over; a previous run in the target is kept as NAME.prev (one generation: an older .prev is
+# removed). See docs/processes.md, "Run folders".
+PREVIOUS_SUFFIX = ".prev"
+# Files a run writes; a log name given by the user must not replace one of them.
+RUN_FILES = frozenset({
+    "metrics.json", "trace.csv", "plot.png", "scenario.json", "commands.txt",
+    "controller.log", "emulator.log", "controller_stats.json", "controller_trace.csv",
+    "controller_config.json", "emulator.json", "emulator_trace.csv", "compare.json",
+    "compare.png",
+})
+
+
+def check_run_folder(out: str | Path) -> Path:
+    """The run folder ``out``, refused (ValueError, the message says why) when it is empty, the
+    current folder or one above it, a file, or an existing folder that holds no earlier run."""
+    text = str(out)
+    if not text.strip():
+        raise ValueError("--out must name a folder (got an empty string); e.g. --out runs/fig3")
+    path = Path(text)
+    resolved = path.resolve()
+    if resolved == Path.cwd().resolve() or resolved in Path.cwd().resolve().parents:
+        raise ValueError(f"--out {text}: the current folder or one above it cannot be a run "
+                         "folder (it is replaced as a whole); name a subfolder, e.g. runs/NAME")
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"--out {text}: is a file; name a folder")
+    if path.is_dir():
+        entries = {p.name for p in path.iterdir()}
+        if entries and not entries & {"metrics.json", "scenario.json", "commands.txt",
+                                      "compare.json"}:
+            raise ValueError(f"--out {text}: exists and holds no earlier run (no metrics.json); "
+                             "a run folder is replaced as a whole: choose a new or empty folder")
+    return path
+
+
+def check_log_name(name: str, option: str = "--bus-log") -> str:
+    """A file name inside the run folder: no directory part, not one of the run's own files."""
+    if not name or name in (".", "..") or Path(name).name != name or "/" in name or "\\" in name:
+        raise ValueError(f"{option} {name!r}: must be a file name inside the run folder "
+                         "(no directory, no '..', not absolute), e.g. bus.asc")
+    if name in RUN_FILES:
+        raise ValueError(f"{option} {name}: is one of the run's own files; choose another "
+                         "name, e.g. bus.log")
+    return name
+
+
+def staging_folder(target: Path) -> Path:
+    """A fresh, empty folder beside ``target`` to write the run into."""
+    import tempfile
+
+    target.parent.mkdir(parents=True, exist_ok=True)
+    return Path(tempfile.mkdtemp(prefix=f".{target.name}.partial-", dir=target.parent))
+
+
+def commit_run_folder(staging: Path, target: Path) -> Path | None:
+    """Rename ``staging`` into place as ``target``; return where the previous run went (its
+    NAME.prev), or None when there was none (an empty target folder is simply replaced)."""
+    import shutil
+
+    previous: Path | None = None
+    if target.is_dir():
+        if any(target.iterdir()):
+            previous = target.with_name(target.name + PREVIOUS_SUFFIX)
+            if previous.exists():
+                shutil.rmtree(previous)
+            target.rename(previous)
+        else:
+            target.rmdir()
+    staging.rename(target)
+    return previous
+
+
+def discard_run_folder(staging: Path) -> None:
+    """Remove a staging folder of a run that did not start (nothing in it describes a run)."""
+    import shutil
+
+    shutil.rmtree(staging, ignore_errors=True)

@@ -95,7 +95,7 @@ def package_version() -> str:
 
 def bus_error(exc: BaseException, interface: str | None, channel: object = None) -> str:
     """One line: which bus did not open, why, and the fix."""
-    where = f"{interface or 'the configured interface'}" + (f" {channel}" if channel else "")
+    where = f"the CAN bus {interface or '(configured)'}" + (f" {channel}" if channel else "")
     code = getattr(exc, "errno", None)
     if code is None and isinstance(exc.__cause__, OSError):
         code = exc.__cause__.errno
