@@ -44,7 +44,10 @@ def _interrupt(signum: int, _frame: object) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse: --help/--version 0, a usage error (one line) 2
+        return exc.code if isinstance(exc.code, int) else EXIT_BAD_ARGUMENTS
     # Ctrl-C and SIGTERM end a run the same way, also when started with SIGINT ignored (a
     # background job): the commands write what is complete and return 130.
     signal.signal(signal.SIGINT, signal.default_int_handler)

@@ -111,8 +111,10 @@ def _panels(trace: Trace, axes: dict[str, Any], compact: bool = False) -> None:
             ax.axvspan(t_fall, float(t[-1]), color="tab:red", alpha=0.08)
             ax.axvline(t_fall, color="tab:red", lw=1.2)
             if name == "pitch":
-                ax.text(t_fall, ax.get_ylim()[1], f" fell at {t_fall:.2f} s (axes clipped)",
-                        color="tab:red", va="top", fontsize=8)
+                late = t_fall > 0.5 * (float(t[0]) + float(t[-1]))
+                ax.text(t_fall, ax.get_ylim()[0], f" fell at {t_fall:.2f} s (axes clipped) ",
+                        color="tab:red", va="bottom", ha="right" if late else "left",
+                        fontsize=8)
 
 
 def plot_run(trace: Trace, path: str | Path, title: str = "") -> bool:

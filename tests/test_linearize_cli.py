@@ -49,4 +49,5 @@ def test_text_output_lists_the_coefficients(capsys: pytest.CaptureFixture[str]) 
 
 def test_bad_load_is_a_clear_error(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["linearize", "--load-kg", "-5"]) == 2
-    assert "load_mass_kg" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "--load-kg: must be >= 0" in err and "Traceback" not in err  # the flag typed

@@ -9,9 +9,12 @@ containers, so the steps around them are two one-shot commands on the shared run
         controller configuration ``etwrv run`` would use); stale results of an earlier run in
         the folder are removed so that a report never reads them.
     etwrv-compose-run report --out /runs --mode realtime --controller fwnn
-        metrics.json from the run folder (the same keys as ``etwrv run``), printed as JSON;
-        exit 0 when the run is balanced, 1 when not, 2 when a result file is missing. The
-        processes' exit statuses are compose's to report (``docker compose ps -a``).
+        metrics.json from the run folder (the same keys as ``etwrv run``), printed as JSON,
+        then one line saying balanced or why not; the exit status is etwrv run's, from the same
+        metrics (etwrv.metrics.outcome; docs/processes.md): 0 balanced, 3 it fell, a fault
+        latched, or the controller itself exited non-zero (its status is in
+        controller_stats.json, so the report agrees with the controller), 2 a result file is
+        missing.
 """
 
 from __future__ import annotations
@@ -73,8 +76,10 @@ def report(out: Path, mode: str, controller: str, control_rate_hz: float | None 
     )
     bus_log = out / "bus.log"
     rate_hz = control_rate_hz if control_rate_hz is not None else scenario.control_rate_hz
+    metrics["interrupted"] = str(emulator.get("end_reason", "")).startswith("signal")
     metrics["bus"] = bus_metrics(bus_log, rate_hz) if bus_log.is_file() else None
-    metrics["processes"] = {"controller": stats, "emulator": emulator}
+    metrics["processes"] = {"controller_exit": stats.get("exit_code"), "controller": stats,
+                            "emulator": emulator}
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1, default=str))
     return metrics
 
@@ -83,14 +88,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Command line: ``prepare`` or ``report`` (see the module docstring)."""
     parser = argparse.ArgumentParser(prog="etwrv-compose-run", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="step", required=True)
-    p = sub.add_parser("prepare", help="write scenario.json and controller_config.json")
+    p = sub.add_parser("prepare", help="write scenario.json and controller_config.json",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--scenario", default="fig3", help="shipped name or a TOML file")
-    p.add_argument("--controller", default="fwnn")
-    p.add_argument("--out", type=Path, default=Path("/runs"))
-    r = sub.add_parser("report", help="write and print metrics.json of a finished run")
-    r.add_argument("--out", type=Path, default=Path("/runs"))
-    r.add_argument("--mode", default="realtime")
-    r.add_argument("--controller", default="fwnn")
+    p.add_argument("--controller", default="fwnn", help="control law")
+    p.add_argument("--out", type=Path, default=Path("/runs"), help="the shared run folder")
+    r = sub.add_parser("report", help="write and print metrics.json of a finished run",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    r.add_argument("--out", type=Path, default=Path("/runs"), help="the shared run folder")
+    r.add_argument("--mode", default="realtime", help="the emulator's mode (for metrics.json)")
+    r.add_argument("--controller", default="fwnn", help="the control law (for metrics.json)")
     args = parser.parse_args(argv)
     try:
         if args.step == "prepare":
@@ -101,8 +108,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (FileNotFoundError, ValueError) as exc:
         print(f"etwrv-compose-run {args.step}: error: {exc}", file=sys.stderr)
         return 2
+    from etwrv.metrics import outcome
+
+    code, why = outcome(metrics)
     print(json.dumps(metrics, indent=1, default=str))
-    return 0 if metrics["balanced"] else 1
+    print(f"etwrv-compose-run report: {why} (exit {code})", file=sys.stderr)
+    return code
 
 
 if __name__ == "__main__":

@@ -12,13 +12,16 @@ import json
 import sys
 from typing import Any
 
+from etwrv_can.cliargs import positive_float
+
 
 def add_subparser(subparsers: Any) -> None:
     """Register `bench`."""
-    p = subparsers.add_parser("bench", help="measure step, codec, lockstep, real time, bus load")
-    p.add_argument("--realtime-s", type=float, default=60.0,
-                   help="seconds of each real-time loop at 500 Hz (default 60)")
-    p.add_argument("--scale", type=float, default=1.0,
+    p = subparsers.add_parser("bench", help="measure step, codec, lockstep, real time, bus load",
+                              formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--realtime-s", type=positive_float, default=60.0,
+                   help="duration of each real-time loop at 500 Hz [s]")
+    p.add_argument("--scale", type=positive_float, default=1.0,
                    help="multiplies the number of timed calls (smaller = quicker, noisier)")
     p.add_argument("--json", action="store_true", help="last stdout line = results JSON")
     p.add_argument("--force", action="store_true", help="run even if the bus load exceeds 80 %%")
@@ -42,10 +45,6 @@ def main(args: argparse.Namespace) -> int:
     from etwrv.bench import RATE_HZ, run_benchmarks
     from etwrv.bench_busload import check_bus_load
 
-    if not args.realtime_s > 0.0:
-        raise ValueError(f"--realtime-s must be > 0, got {args.realtime_s}")
-    if not args.scale > 0.0:
-        raise ValueError(f"--scale must be > 0, got {args.scale}")
     check_bus_load(RATE_HZ, force=args.force)
 
     def say(msg: str) -> None:

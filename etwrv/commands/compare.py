@@ -1,4 +1,7 @@
-"""`etwrv compare SCENARIO`: the three controllers on one scenario, a table and an overlay plot."""
+"""`etwrv compare SCENARIO`: the three controllers on one scenario, a table and compare.png
+(one column per controller). The folder is written like a run's (etwrv.commands.run): fresh,
+renamed into place, a previous one kept as DIR.prev. Exit status: the worst of the runs'
+(etwrv.metrics.outcome: 3 when any controller fell or latched a fault)."""
 
 from __future__ import annotations
 
@@ -8,7 +11,15 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from etwrv.commands.console import say
 from etwrv.commands.run import MODES, run_to_dir
+from etwrv.metrics import EXIT_INTERRUPTED, outcome
+from etwrv.runfiles import (
+    check_run_folder,
+    commit_run_folder,
+    discard_run_folder,
+    staging_folder,
+)
 from etwrv.scenario import load_scenario
 from etwrv.trace import Trace
 from firmware_py.control.config import CONTROLLERS
@@ -21,12 +32,15 @@ TABLE_KEYS = (
 
 def add_subparser(subparsers: Any) -> None:
     """Register `compare`."""
-    p = subparsers.add_parser("compare", help="run fwnn, fbfn and lqr on one scenario")
+    p = subparsers.add_parser("compare", help="run fwnn, fbfn and lqr on one scenario",
+                              formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("scenario", help="shipped scenario name or path to a .toml")
-    p.add_argument("--mode", choices=MODES, default="inprocess")
-    p.add_argument("--out", type=Path, default=None,
-                   help="output folder (default runs/compare-NAME)")
+    p.add_argument("--mode", choices=MODES, default="inprocess", help="how each run runs")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="output folder; default runs/compare-NAME (a previous one becomes "
+                        "DIR.prev)")
     p.add_argument("--json", action="store_true", help="last stdout line = list of metrics")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=main)
 
 
@@ -48,21 +62,38 @@ def main(args: argparse.Namespace) -> int:
     from etwrv.plot import PLOT_MISSING, plot_overlay
 
     scenario = load_scenario(args.scenario)
-    out_dir = args.out if args.out is not None else Path("runs") / f"compare-{scenario.name}"
+    out_dir = check_run_folder(args.out if args.out is not None
+                               else Path("runs") / f"compare-{scenario.name}")
+    stage = staging_folder(out_dir)
     rows: list[dict[str, Any]] = []
     traces: dict[str, Trace] = {}
-    for controller in CONTROLLERS:
-        sub = out_dir / controller
-        metrics = run_to_dir(scenario, args.mode, controller, sub)
-        metrics.pop("_wall_time_s", None)
-        rows.append(metrics)
-        traces[controller] = Trace.read_csv(sub / "trace.csv")
-    plotted = plot_overlay(traces, out_dir / "compare.png", title=f"{scenario.name} ({args.mode})")
-    (out_dir / "compare.json").write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
-    print(format_table(rows))
+    try:
+        for controller in CONTROLLERS:
+            sub = stage / controller
+            metrics = run_to_dir(scenario, args.mode, controller, sub,
+                                 progress=not args.quiet)
+            metrics.pop("_wall_time_s", None)
+            rows.append(metrics)
+            traces[controller] = Trace.read_csv(sub / "trace.csv")
+            if metrics.get("interrupted"):
+                raise KeyboardInterrupt
+    except KeyboardInterrupt:
+        (stage / "compare.json").write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
+        commit_run_folder(stage, out_dir)
+        say(f"interrupted: the runs that were complete are in {out_dir}/", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception:
+        discard_run_folder(stage)
+        raise
+    plotted = plot_overlay(traces, stage / "compare.png",
+                           title=f"{scenario.name} · {args.mode} · each controller")
+    (stage / "compare.json").write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
+    previous = commit_run_folder(stage, out_dir)
+    say(format_table(rows))
     if not plotted:
-        print(PLOT_MISSING, file=sys.stderr)
-    print(f"wrote {out_dir}/" + ("compare.png, " if plotted else "") + "compare.json")
+        say(PLOT_MISSING, file=sys.stderr)
+    say(f"wrote {out_dir}/" + ("compare.png, " if plotted else "") + "compare.json"
+        + (f"; the previous one is now {previous}" if previous else ""))
     if args.json:
-        print(json.dumps(rows))
-    return 0
+        say(json.dumps(rows, default=str))
+    return max(outcome(m)[0] for m in rows)

@@ -12,6 +12,7 @@ import argparse
 import json
 from typing import Any
 
+from etwrv_can.cliargs import nonnegative_float
 from plant_emulator.linearize import CONVENTION, linearize
 from plant_emulator.params import VehicleParams
 
@@ -21,14 +22,15 @@ PAPER_KEYS = ("A22", "A23", "A43", "A66", "B2", "B4", "B6")
 def add_subparser(subparsers: Any) -> None:
     """Register `linearize`."""
     p = subparsers.add_parser(
-        "linearize", help="coefficients A22…B6 of the reduced model at upright"
+        "linearize", help="coefficients A22…B6 of the reduced model at upright",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--load-kg", type=float, default=0.0, help="extra point load [kg] (default 0)")
+    p.add_argument("--load-kg", type=nonnegative_float, default=0.0, help="extra point load [kg]")
     p.add_argument(
         "--load-height-m",
         type=float,
         default=None,
-        help="height of the load above the axle [m] (default: at the chassis CG)",
+        help="height of the load above the axle [m]; None: at the chassis CG",
     )
     p.add_argument("--json", action="store_true", help="last stdout line = one JSON object")
     p.set_defaults(func=main)
