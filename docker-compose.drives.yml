@@ -7,6 +7,7 @@
 #   sudo ip link set can0 txqueuelen 1000 up
 #   docker compose -f docker-compose.drives.yml up --exit-code-from controller controller
 #   docker compose -f docker-compose.drives.yml --profile logger up    # controller + bus log
+#   (compose v1: docker-compose instead of docker compose, the same arguments)
 #
 # The can0-check service refuses to start the controller unless can0 exists, is a CAN interface,
 # is up, in ERROR-ACTIVE state and at CAN_BITRATE (default 1000000; the ODrive's

@@ -2,9 +2,10 @@
 # Every service uses the host's network namespace, where SocketCAN interfaces live.
 #
 #   sudo modprobe vcan                 # once per boot, on the host (the vcan service creates vcan0)
-#   docker compose build
+#   docker compose build               # compose v2; with v1 write docker-compose, same arguments
 #   docker compose up --exit-code-from controller controller emulator
-#   docker compose run --rm report     # metrics.json of the run, printed; exit 0 when balanced
+#   docker compose run --rm report     # metrics.json, printed; exit as etwrv run's (0 balanced,
+#                                      # 3 fell/fault/controller non-zero; docs/processes.md)
 #   docker compose ps -a               # exit status of every service
 #
 # Results (shared volume, ./runs/compose by default): controller_stats.json, controller_trace.csv,

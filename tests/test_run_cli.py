@@ -155,6 +155,24 @@ def test_socketcan_without_kernel_support_names_the_fix() -> None:
     assert "load vcan" in message
 
 
+def test_exit_1_when_a_process_fails(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                     capsys: pytest.CaptureFixture[str]) -> None:
+    """A process that fails mid-run (here: the runner says so): 1, the logs kept in place."""
+    import etwrv.twoprocess as twoprocess
+
+    def failing(*_args: object, out_dir: Path, **_kw: object) -> dict[str, Any]:
+        (out_dir / "controller.log").write_text("controller ERROR something\n")
+        raise twoprocess.TwoProcessError("the controller exited (1) before the emulator finished")
+
+    monkeypatch.setattr(twoprocess, "run_two_process", failing)
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "fig4", "--out", "out", "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "the controller exited (1)" in err
+    _one_line_error(err)
+    assert (tmp_path / "out" / "controller.log").is_file()
+
+
 def _wait_for(path: Path, pattern: str, proc: subprocess.Popen[str], limit_s: float) -> None:
     end = time.monotonic() + limit_s  # a liveness bound, not a timing claim
     while time.monotonic() < end and proc.poll() is None:
