@@ -78,16 +78,16 @@ def _panels(trace: Trace, axes: dict[str, Any], compact: bool = False) -> None:
     pitch_deg = np.degrees(trace["pitch_rad"])
     ax = axes["speed"]
     ax.plot(t, trace["speed_cmd_m_s"], "k--", lw=1, label="command v*")
-    ax.plot(t, trace["speed_m_s"], color="tab:blue", label="v (plant)")
-    if not compact:
-        ax.plot(t, trace["est_speed_m_s"], color="tab:cyan", lw=0.8, alpha=0.8,
+    if not compact:  # the estimate under the plant's truth, which stays visible on top
+        ax.plot(t, trace["est_speed_m_s"], color="tab:orange", lw=0.8, alpha=0.7,
                 label="v (estimate)")
+    ax.plot(t, trace["speed_m_s"], color="tab:blue", lw=1.2, label="v (plant)", zorder=3)
     ax.set_ylim(*_limits([trace["speed_cmd_m_s"][before], trace["speed_m_s"][before]], 0.1))
     ax = axes["pitch"]
-    ax.plot(t, pitch_deg, color="tab:blue", label="θ_p (plant)")
     if not compact:
-        ax.plot(t, np.degrees(trace["est_pitch_rad"]), color="tab:cyan", lw=0.8, alpha=0.8,
+        ax.plot(t, np.degrees(trace["est_pitch_rad"]), color="tab:orange", lw=0.8, alpha=0.7,
                 label="θ_p (estimate)")
+    ax.plot(t, pitch_deg, color="tab:blue", lw=1.2, label="θ_p (plant)", zorder=3)
     for sign in (1.0, -1.0):
         ax.axhline(sign * PITCH_TARGET_DEG, **LIMIT_STYLE,
                    label=f"±{PITCH_TARGET_DEG:g}° target" if sign > 0 else None)
@@ -99,8 +99,8 @@ def _panels(trace: Trace, axes: dict[str, Any], compact: bool = False) -> None:
                           np.degrees(trace["yaw_ref_rad"][before])], 1.0))
     ax = axes["torque"]
     ax.plot(t, trace["torque_left_nm"], color="tab:blue", lw=0.8, label="C_L (left)")
-    ax.plot(t, trace["torque_right_nm"], color="tab:orange", lw=0.8, ls="--",
-            label="C_R (right)")
+    ax.plot(t, trace["torque_right_nm"], color="tab:orange", lw=0.8, ls="--", alpha=0.6,
+            label="C_R (right, dashed)")
     for sign in (1.0, -1.0):
         ax.axhline(sign * TORQUE_LIMIT_NM, **LIMIT_STYLE,
                    label=f"±{TORQUE_LIMIT_NM:g} N·m limit" if sign > 0 else None)
