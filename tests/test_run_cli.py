@@ -162,13 +162,14 @@ def test_exit_1_when_a_process_fails(tmp_path: Path, monkeypatch: pytest.MonkeyP
 
     def failing(*_args: object, out_dir: Path, **_kw: object) -> dict[str, Any]:
         (out_dir / "controller.log").write_text("controller ERROR something\n")
-        raise twoprocess.TwoProcessError("the controller exited (1) before the emulator finished")
+        raise twoprocess.TwoProcessError("the controller exited (1) before the emulator "
+                                         f"finished (logs in {out_dir})")
 
     monkeypatch.setattr(twoprocess, "run_two_process", failing)
     monkeypatch.chdir(tmp_path)
     assert main(["run", "fig4", "--out", "out", "--quiet"]) == 1
     err = capsys.readouterr().err
-    assert "the controller exited (1)" in err
+    assert "the controller exited (1)" in err and "(logs in out)" in err  # where they are now
     _one_line_error(err)
     assert (tmp_path / "out" / "controller.log").is_file()
 

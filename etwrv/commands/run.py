@@ -150,7 +150,8 @@ def main(args: argparse.Namespace) -> int:
 
         if isinstance(exc, TwoProcessError) and not isinstance(exc, BusUnavailableError):
             commit_run_folder(stage, out_dir)  # the logs say what went wrong
-            say(f"etwrv run: error: {exc}", file=sys.stderr)
+            say(f"etwrv run: error: {str(exc).replace(str(stage), str(out_dir))}",
+                file=sys.stderr)
             return EXIT_INCOMPLETE
         discard_run_folder(stage)  # nothing ran: no folder describes it
         if isinstance(exc, BusUnavailableError):
