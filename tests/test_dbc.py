@@ -42,7 +42,7 @@ MENDED_UNITS = {("Set_Input_Vel", "Input_Vel"): "rev/s", ("Set_Input_Vel", "Inpu
 def test_dbc_is_found_and_loads() -> None:
     assert dbc_path().name == "etwrv.dbc"
     assert dbc_path().is_file()
-    assert len(DB.messages) == 36
+    assert len(DB.messages) == 37
 
 
 def test_cantools_dump_works() -> None:
@@ -186,4 +186,6 @@ def test_priorities() -> None:
     drive_max = max(v for k, v in ids.items() if k.startswith("Axis"))
     assert drive_max < ids["IMU_TX1"] < ids["IMU_TX2"] < ids["IMU_TX3"] < ids["RIDER_CMD"]
     assert ids["RIDER_CMD"] < ids["CTRL_STATUS"] < ids["PLANT_TRUTH"]
-    assert ids["PLANT_TRUTH"] == max(ids.values())
+    # SIM_SYNC, the lockstep sample marker (never on a vehicle's bus), ranks just below it.
+    assert ids["PLANT_TRUTH"] == max(v for k, v in ids.items() if k != "SIM_SYNC")
+    assert ids["SIM_SYNC"] == ids["PLANT_TRUTH"] + 1 == max(ids.values())
