@@ -160,8 +160,8 @@ def bench_lockstep(echo_cycles: int = 2000) -> tuple[dict[str, float], dict[str,
     """fig4 in lockstep over the default bus, and the raw echo on a bus of the same kind."""
     from etwrv.bench_appwork import app_work_us
     from etwrv.bench_echo import echo_cycles_per_s
-    from etwrv.scenario import load_scenario
     from etwrv.twoprocess import configured_bus, embedded_bus_config, run_two_process
+    from plant_emulator.scenario import load_scenario
 
     scenario = load_scenario("fig4")
     config = configured_bus() or embedded_bus_config()

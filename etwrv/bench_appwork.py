@@ -23,13 +23,11 @@ from typing import Any
 import can
 
 from etwrv.inprocess import default_control_config
-from etwrv.runfiles import scenario_document
-from etwrv.scenario import load_scenario
 from firmware_py.app import AppConfig, ControllerApp
 from firmware_py.loop import TRIGGER_SYNC
 from firmware_py.safety import LifeState
 from plant_emulator.app import EmulatorApp, EmulatorConfig
-from plant_emulator.scenario_io import plan_from_document
+from plant_emulator.scenario import load_scenario
 
 
 class _Queue:
@@ -61,9 +59,8 @@ def app_work_us(scenario_name: str = "fig4", samples: int = 2500,
     the closed loop did not run (the numbers would describe something else).
     """
     scenario = load_scenario(scenario_name)
-    plan = plan_from_document(scenario_document(scenario), scenario.name)
     to_ctrl, to_emu = _Queue(), _Queue()
-    emu = EmulatorApp(_Bus(to_ctrl, to_emu), plan,  # type: ignore[arg-type]
+    emu = EmulatorApp(_Bus(to_ctrl, to_emu), scenario,  # type: ignore[arg-type]
                       EmulatorConfig(mode="lockstep"))
     ctrl = ControllerApp(_Bus(to_emu, to_ctrl), AppConfig(  # type: ignore[arg-type]
         rate_hz=scenario.control_rate_hz, trigger=TRIGGER_SYNC,

@@ -20,7 +20,6 @@ import math
 import time
 from dataclasses import dataclass
 
-from etwrv.scenario import Scenario
 from etwrv.trace import Trace
 from firmware_py.control.config import ControlConfig
 from firmware_py.fixed.select import AnyControlStep, make_control_step
@@ -29,6 +28,7 @@ from plant_emulator.drive import DriveModel
 from plant_emulator.dynamics import Vehicle
 from plant_emulator.imu import ImuModel
 from plant_emulator.linearize import paper_disturbance_to_physical
+from plant_emulator.scenario import Scenario
 
 TWO_PI = 2.0 * math.pi
 PLANT_SUBSTEPS = 4

@@ -25,9 +25,9 @@ from typing import Any
 
 import numpy as np
 
-from etwrv.scenario import Scenario
 from etwrv.trace import Trace
 from firmware_py import signals
+from plant_emulator.scenario import Scenario
 
 SPEED_BAND_M_S = 0.04
 YAW_BAND_RAD = 0.02

@@ -1,8 +1,7 @@
-"""Files of a two-process run: the scenario document for the emulator, and the joined trace.
+"""Files of a two-process run: the joined trace and the fault names seen in it.
 
-* :func:`scenario_document` turns a validated :class:`etwrv.scenario.Scenario` back into the
-  TOML schema (as a JSON-able dict) that ``plant_emulator.scenario_io`` reads, so derived
-  scenarios (``with_plant(...)``) run in the emulator too.
+(The scenario the emulator reads is ``Scenario.to_document()`` written as scenario.json.)
+
 * :func:`join_traces` merges the emulator's trace (plant truth, commands, commanded torques, one
   row per sample, ``mono_s`` = ``time.monotonic()`` when the sample was published) with the
   controller's (estimates, fault bits, one row per cycle, ``mono_s`` at the cycle) into a
@@ -15,11 +14,9 @@ from __future__ import annotations
 import csv
 import math
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from etwrv.scenario import Profile, Scenario
 from etwrv.trace import COLUMNS, Trace
 from firmware_py import signals
 
@@ -28,47 +25,6 @@ FAULT_BITS: dict[int, str] = {
     for name, value in vars(signals).items()
     if name.startswith("FAULT_") and name != "FAULT_NONE" and isinstance(value, int)
 }
-
-
-def _profile_doc(p: Profile) -> dict[str, Any]:
-    if p.kind == "constant":
-        return {"kind": "constant", "value": p.value}
-    if p.kind == "square":
-        return {"kind": "square", "low": p.low, "high": p.high, "period_s": p.period_s,
-                "duty": p.duty, "start_high": p.start_high}
-    return {"kind": "steps", "value": p.value, "times_s": list(p.times_s),
-            "values": list(p.values)}
-
-
-def _plain(value: Any) -> Any:
-    return list(value) if isinstance(value, tuple) else value
-
-
-def scenario_document(s: Scenario) -> dict[str, Any]:
-    """The scenario in the TOML schema of etwrv/scenario.py, as a JSON-able dict."""
-    return {
-        "name": s.name,
-        "description": s.description,
-        "duration_s": s.duration_s,
-        "seed": s.seed,
-        "control_rate_hz": s.control_rate_hz,
-        "plant": {k: _plain(v) for k, v in s.plant},
-        "initial": {
-            "speed_m_s": s.initial.speed_m_s,
-            "pitch_deg": math.degrees(s.initial.pitch_rad),
-            "pitch_rate_deg_s": math.degrees(s.initial.pitch_rate_rad_s),
-            "yaw_rate_deg_s": math.degrees(s.initial.yaw_rate_rad_s),
-        },
-        "speed_cmd": _profile_doc(s.speed_cmd),
-        "yaw_ref": _profile_doc(s.yaw_ref),
-        "disturbance": {"f2": s.disturbance.f2, "f4": s.disturbance.f4,
-                        "f6": s.disturbance.f6, "start_s": s.disturbance.start_s},
-        "sensors": {
-            "noise": s.sensors.noise,
-            "imu": {k: _plain(v) for k, v in s.sensors.imu},
-            "drive": {k: _plain(v) for k, v in s.sensors.drive},
-        },
-    }
 
 
 def read_table(path: str | Path) -> dict[str, np.ndarray]:

@@ -30,9 +30,9 @@ import can.util
 from etwrv.buslog import BusRecorder
 from etwrv.busmetrics import bus_metrics
 from etwrv.metrics import compute_metrics
-from etwrv.runfiles import fault_names, join_traces, scenario_document
-from etwrv.scenario import Scenario
+from etwrv.runfiles import fault_names, join_traces
 from etwrv_can.link import open_bus
+from plant_emulator.scenario import Scenario
 
 MODES = ("lockstep", "realtime")
 
@@ -124,7 +124,7 @@ def run_two_process(
     out.mkdir(parents=True, exist_ok=True)
     config = bus_config or configured_bus() or embedded_bus_config()
     bus_args = bus_arguments(config)
-    (out / "scenario.json").write_text(json.dumps(scenario_document(scenario), indent=1))
+    (out / "scenario.json").write_text(json.dumps(scenario.to_document(), indent=1))
     rate = scenario.control_rate_hz
     py = sys.executable
     ctrl_cmd = [

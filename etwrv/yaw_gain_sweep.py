@@ -25,7 +25,7 @@ import numpy as np
 
 from etwrv.inprocess import default_control_config, run_inprocess
 from etwrv.metrics import compute_metrics
-from etwrv.scenario import load_scenario
+from plant_emulator.scenario import load_scenario
 
 CASES: dict[str, dict[str, float]] = {
     "nominal": {}, "load40": {"load_mass_kg": 40.0}, "friction005": {"ground_friction": 0.05}}

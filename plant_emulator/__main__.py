@@ -13,7 +13,7 @@ from can.typechecking import CanFilter
 
 from etwrv_can.link import CTRL_STATUS_ID, add_bus_arguments, emulator_filters, open_bus_from_args
 from plant_emulator.app import MODES, EmulatorApp, EmulatorConfig, apply_realtime_priority
-from plant_emulator.scenario_io import PlanError, load_plan
+from plant_emulator.scenario import ScenarioError, load_scenario
 
 LOG = logging.getLogger("plant_emulator")
 
@@ -51,7 +51,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="emulator %(levelname)s %(message)s")
     try:
-        plan = load_plan(args.scenario)
+        plan = load_scenario(args.scenario)
         config = EmulatorConfig(
             mode=args.mode, nodes=(args.left_node, args.right_node),
             directions=(args.left_direction, args.right_direction),
@@ -59,7 +59,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             lockstep_timeout_s=args.lockstep_timeout_s, stand_timeout_s=args.stand_timeout_s,
             duration_s=args.duration_s, send_truth=not args.no_truth, tail_s=args.tail_s,
         )
-    except (PlanError, ValueError) as exc:
+    except (ScenarioError, ValueError) as exc:
         print(f"etwrv-emulator: error: {exc}", file=sys.stderr)
         return 2
     status: CanFilter = {"can_id": CTRL_STATUS_ID, "can_mask": 0x7FF, "extended": False}

@@ -42,7 +42,7 @@ from etwrv_can.odrive import AxisState, Cmd
 from plant_emulator.imu_tx import ImuTx
 from plant_emulator.plant_sim import TRACE_COLUMNS, PlantSim
 from plant_emulator.rider_tx import RiderTx, TruthTx
-from plant_emulator.scenario_io import PlantPlan
+from plant_emulator.scenario import Scenario
 
 LOG = logging.getLogger(__name__)
 
@@ -95,7 +95,7 @@ def apply_realtime_priority(priority: int = 40) -> str:
 class EmulatorApp:
     """The wired-up emulator; ``run()`` returns the exit code."""
 
-    def __init__(self, bus: can.BusABC, plan: PlantPlan, config: EmulatorConfig) -> None:
+    def __init__(self, bus: can.BusABC, plan: Scenario, config: EmulatorConfig) -> None:
         self.bus = bus
         self.plan = plan
         self.config = config

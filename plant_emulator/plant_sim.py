@@ -26,7 +26,7 @@ from plant_emulator.dynamics import Vehicle
 from plant_emulator.imu import ImuModel
 from plant_emulator.linearize import paper_disturbance_to_physical
 from plant_emulator.odrive_axis import OdriveAxisEmulator
-from plant_emulator.scenario_io import PlantPlan
+from plant_emulator.scenario import Scenario
 
 PLANT_SUBSTEPS = 4
 
@@ -58,7 +58,7 @@ class PlantSim:
 
     def __init__(
         self,
-        plan: PlantPlan,
+        plan: Scenario,
         codec: Codec,
         send: Callable[[can.Message], None],
         nodes: tuple[int, int] = (0, 1),
@@ -69,10 +69,12 @@ class PlantSim:
 
         self.plan = plan
         self.dt_s = 1.0 / plan.control_rate_hz
-        self.vehicle = Vehicle(plan.vehicle)
-        self.imu = ImuModel(plan.imu, seed=plan.seed)
+        self.vehicle_params = plan.vehicle_params()
+        drive_params = plan.drive_params()
+        self.vehicle = Vehicle(self.vehicle_params)
+        self.imu = ImuModel(plan.imu_params(), seed=plan.seed)
         self.drives = tuple(
-            DriveModel(dataclasses.replace(plan.drive, direction=d)) for d in directions
+            DriveModel(dataclasses.replace(drive_params, direction=d)) for d in directions
         )
         # Heartbeats and estimates are published by the app on its schedule (period 0 here).
         self.axes = tuple(
@@ -89,7 +91,7 @@ class PlantSim:
             )
             for node, drive in zip(nodes, self.drives, strict=True)
         )
-        self._wheel_per_motor = tuple(d * plan.drive.gear_ratio for d in directions)
+        self._wheel_per_motor = tuple(d * drive_params.gear_ratio for d in directions)
         self.released = False
         self.t_s = 0.0
         self.steps = 0
@@ -106,7 +108,7 @@ class PlantSim:
 
     def release(self) -> None:
         """Take the vehicle off the stand at the scenario's initial state; t_s = 0 from here."""
-        p = self.plan
+        p = self.plan.initial
         self.vehicle.set_state(
             v_m_s=p.speed_m_s,
             pitch_rad=p.pitch_rad,
@@ -120,7 +122,7 @@ class PlantSim:
         self.steps = 0
 
     def _set_initial(self) -> None:
-        p = self.plan
+        p = self.plan.initial
         self.vehicle.set_state(
             v_m_s=p.speed_m_s, pitch_rad=p.pitch_rad, pitch_rate_rad_s=p.pitch_rate_rad_s,
             yaw_rate_rad_s=p.yaw_rate_rad_s,
@@ -139,10 +141,10 @@ class PlantSim:
         applied_l = left.update(dt)
         applied_r = right.update(dt)
         if self.released:
-            p = self.plan
-            dist = (p.f2, p.f4, p.f6) if self.t_s >= p.disturbance_start_s else (0.0, 0.0, 0.0)
+            dist = self.plan.disturbance_paper(self.t_s)
             if dist != self._last_dist:
-                self.vehicle.set_disturbance(*paper_disturbance_to_physical(p.vehicle, *dist))
+                self.vehicle.set_disturbance(
+                    *paper_disturbance_to_physical(self.vehicle_params, *dist))
                 self._last_dist = dist
             self.vehicle.step(applied_l, applied_r, dt, PLANT_SUBSTEPS)
             self.t_s = (self.steps + 1) * dt

@@ -24,11 +24,11 @@ import cantools
 import pytest
 
 from etwrv.commands.run import run_to_dir
-from etwrv.scenario import load_scenario
 from etwrv.twoprocess import bus_arguments, embedded_bus_config, run_two_process
 from etwrv_can.dbc import dbc_path
 from etwrv_can.link import open_bus
 from firmware_py.signals import FAULT_ENCODER_TIMEOUT, FAULT_IMU_TIMEOUT
+from plant_emulator.scenario import load_scenario
 
 TARGETS = {  # the control issue's targets (fwnn, both scenarios)
     "max_abs_pitch_deg": 10.0,

@@ -163,7 +163,6 @@ def _compose_run_module() -> Any:
 
 def test_prepare_writes_what_both_processes_accept(tmp_path: Path) -> None:
     from firmware_py.__main__ import load_control_config
-    from plant_emulator.scenario_io import load_plan
 
     compose_run = _compose_run_module()
     stale = tmp_path / "metrics.json"
@@ -172,13 +171,11 @@ def test_prepare_writes_what_both_processes_accept(tmp_path: Path) -> None:
     assert [p.name for p in written] == ["scenario.json", "controller_config.json"]
     assert not stale.exists(), "a result of an earlier run was left for the report to read"
     from etwrv.inprocess import default_control_config
-    from etwrv.scenario import load_scenario
+    from plant_emulator.scenario import load_scenario
 
     shipped = load_scenario("fig4")
-    plan = load_plan(tmp_path / "scenario.json")  # what etwrv-emulator --scenario reads
-    assert (plan.name, plan.duration_s, plan.seed) == (shipped.name, shipped.duration_s,
-                                                        shipped.seed)
-    assert plan.vehicle == shipped.vehicle_params()
+    # what etwrv-emulator --scenario reads: the same scenario, key for key
+    assert load_scenario(tmp_path / "scenario.json") == shipped
     # what etwrv-controller --config reads: the configuration etwrv run would use
     assert load_control_config(tmp_path / "controller_config.json") == \
         default_control_config(shipped, "fwnn")

@@ -19,8 +19,8 @@ import scipy.linalg
 import scipy.optimize
 import scipy.sparse
 
-from etwrv.scenario import load_scenario
 from plant_emulator.linearize import linearize
+from plant_emulator.scenario import load_scenario
 
 DT_S = 0.02
 HOLD_STEPS = 50  # 1 s inside the band after T

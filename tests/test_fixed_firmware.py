@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from etwrv.scenario import load_scenario
 from etwrv.twoprocess import run_two_process
+from plant_emulator.scenario import load_scenario
 
 
 @pytest.mark.slow

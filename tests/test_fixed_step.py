@@ -25,7 +25,6 @@ from hypothesis import strategies as st
 
 import etwrv.inprocess as inprocess
 from etwrv.metrics import compute_metrics
-from etwrv.scenario import load_scenario
 from firmware_py.control.config import ControlConfig
 from firmware_py.control.step import ControlStep
 from firmware_py.fixed.select import make_control_step
@@ -38,6 +37,7 @@ from firmware_py.signals import (
     Measurements,
     TorqueOutput,
 )
+from plant_emulator.scenario import load_scenario
 
 OPEN_LOOP_BOUND_NM = 0.05  # measured ≤ 0.02 N·m (fig3, fig4)
 CLOSED_LOOP_AVG_RMS_BOUND_NM = 0.6  # measured ≈ 0.30–0.33 N·m

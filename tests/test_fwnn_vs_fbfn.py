@@ -29,8 +29,8 @@ import pytest
 
 from etwrv.inprocess import run_inprocess
 from etwrv.metrics import compute_metrics
-from etwrv.scenario import load_scenario
 from etwrv.yaw_gain_sweep import best_under, run_point
+from plant_emulator.scenario import load_scenario
 
 pytestmark = pytest.mark.slow
 

@@ -16,7 +16,7 @@ import pytest
 
 from etwrv.inprocess import run_inprocess
 from etwrv.metrics import METRIC_KEYS, compute_metrics
-from etwrv.scenario import load_scenario
+from plant_emulator.scenario import load_scenario
 
 pytestmark = pytest.mark.slow
 

@@ -18,8 +18,6 @@ import can
 import pytest
 from test_controller_app import Rig
 
-from etwrv.runfiles import scenario_document
-from etwrv.scenario import load_scenario
 from etwrv_can.codec import Codec
 from etwrv_can.link import CTRL_STATUS_ID, controller_filters, emulator_filters
 from etwrv_can.odrive import Cmd
@@ -27,7 +25,7 @@ from firmware_py.app import AppConfig, ControllerApp
 from firmware_py.safety import LifeState
 from plant_emulator.app import EmulatorApp, EmulatorConfig
 from plant_emulator.plant_sim import TRACE_COLUMNS
-from plant_emulator.scenario_io import plan_from_document
+from plant_emulator.scenario import load_scenario
 
 TORQUE_IDS = {n << 5 | Cmd.SET_INPUT_TORQUE for n in (0, 1)}
 STATUS = Codec().frame("CTRL_STATUS")
@@ -115,7 +113,7 @@ def _lockstep_rows(delay_s: float, duration_s: float = 0.3) -> tuple[list[list[s
             app.step = _SlowStep(app.step, delay_s)  # type: ignore[assignment]
         ctrl = threading.Thread(target=app.run, daemon=True)
         ctrl.start()
-        plan = plan_from_document(scenario_document(load_scenario("fig4")), name="fig4")
+        plan = load_scenario("fig4")
         emu = EmulatorApp(emu_bus, plan, EmulatorConfig(mode="lockstep", duration_s=duration_s,
                                                         stand_timeout_s=20.0))
         assert emu.run() == 0

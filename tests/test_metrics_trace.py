@@ -11,8 +11,8 @@ import pytest
 
 from etwrv.cli import main
 from etwrv.metrics import METRIC_KEYS, compute_metrics, settle_time_s
-from etwrv.scenario import load_scenario
 from etwrv.trace import COLUMNS, Trace
+from plant_emulator.scenario import load_scenario
 
 
 def _synthetic(tau_s: float) -> Trace:

@@ -122,10 +122,10 @@ def test_wheel_holds_the_dbc_scenarios_and_console_scripts(built_wheel: Path) ->
     dbc_entries = [n for n in names if n.endswith("/etwrv.dbc")]
     assert dbc_entries, "etwrv.dbc is not in the wheel"
     assert all(n.startswith("etwrv_can/data/") for n in dbc_entries), dbc_entries
-    shipped = sorted(p.name for p in (REPO / "etwrv" / "scenarios").glob("*.toml"))
+    shipped = sorted(p.name for p in (REPO / "plant_emulator" / "scenarios").glob("*.toml"))
     assert {"fig3.toml", "fig4.toml"} <= set(shipped)
     for name in shipped:
-        assert f"etwrv/scenarios/{name}" in names, f"scenario {name} is not in the wheel"
+        assert f"plant_emulator/scenarios/{name}" in names, f"scenario {name} is not in the wheel"
     for package in PROJECT_PACKAGES:
         for init in sorted((REPO / package).rglob("__init__.py")):
             relative = init.relative_to(REPO).as_posix()
@@ -139,12 +139,12 @@ def test_installed_wheel_is_used_and_finds_its_data(venv_bin: Path, tmp_path: Pa
     probe = (
         "import importlib.resources, json, etwrv, etwrv_can, firmware_py, plant_emulator\n"
         "from etwrv_can.dbc import dbc_path, load_database\n"
-        "from etwrv.scenario import load_scenario, shipped_scenarios\n"
+        "from plant_emulator.scenario import load_scenario, shipped_scenarios\n"
         "db = load_database()\n"
         "print(json.dumps({'files': [m.__file__ for m in (etwrv, etwrv_can, firmware_py,"
         " plant_emulator)], 'dbc': str(dbc_path()), 'messages': len(db.messages),"
         " 'scenarios': list(shipped_scenarios()), 'fig4': load_scenario('fig4').name,"
-        " 'scenario_dir': str(importlib.resources.files('etwrv.scenarios'))}))\n"
+        " 'scenario_dir': str(importlib.resources.files('plant_emulator.scenarios'))}))\n"
     )
     result = _run([str(venv_bin / "python"), "-c", probe], cwd=tmp_path)
     assert result.returncode == 0, result.stderr

@@ -14,13 +14,13 @@ import math
 import numpy as np
 import pytest
 
-from etwrv.scenario import load_scenario
 from firmware_py.control.config import ControlConfig
 from firmware_py.control.step import ControlStep
 from firmware_py.fixed.qmath import FRAC16, FRAC24, to_float
 from firmware_py.fixed.step import FixedControlStep
 from firmware_py.signals import Commands, Measurements, TorqueOutput
 from plant_emulator.linearize import linearize
+from plant_emulator.scenario import load_scenario
 
 G_M_S2 = 9.80665
 DT_S = 0.002

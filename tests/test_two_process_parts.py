@@ -1,9 +1,8 @@
-"""The pieces of the two-process run, without subprocesses: scenario document, traces, bus
+"""The pieces of the two-process run, without subprocesses: traces, bus
 metrics, and the orchestrator's clear errors (the frames are the CAN layer's, tested there)."""
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import can
@@ -11,43 +10,13 @@ import numpy as np
 import pytest
 
 from etwrv.busmetrics import bus_metrics
-from etwrv.runfiles import fault_names, join_traces, scenario_document
-from etwrv.scenario import load_scenario
+from etwrv.runfiles import fault_names, join_traces
 from etwrv.trace import COLUMNS
 from etwrv.twoprocess import TwoProcessError, run_two_process
 from etwrv_can.busload import frame_bits
 from firmware_py.signals import FAULT_FALL, FAULT_SATURATED
 from plant_emulator.plant_sim import TRACE_COLUMNS
-from plant_emulator.scenario_io import PlanError, load_plan, plan_from_document
-
-
-@pytest.mark.parametrize("name", ["fig3", "fig4"])
-def test_scenario_document_gives_the_same_plan_as_the_toml(name: str) -> None:
-    scenario = load_scenario(name)
-    from_toml = load_plan(name)
-    from_doc = plan_from_document(scenario_document(scenario), name=name)
-    assert from_doc == dataclasses.replace(from_toml, pitch_rad=from_doc.pitch_rad)
-    assert from_doc.pitch_rad == pytest.approx(scenario.initial.pitch_rad, abs=1e-15)
-    heavy = plan_from_document(scenario_document(scenario.with_plant(load_mass_kg=40.0)))
-    assert heavy.vehicle.load_mass_kg == 40.0
-    for t in (0.0, 3.9, 4.0, 7.99, 8.0, 12.5):
-        assert from_doc.speed_cmd.value_at(t) == scenario.speed_cmd_m_s(t)
-        assert from_doc.yaw_ref.value_at(t) == scenario.yaw_ref_rad(t)
-
-
-def test_plan_errors_name_the_field(tmp_path: Path) -> None:
-    with pytest.raises(PlanError, match="duration_s"):
-        plan_from_document({"duration_s": -1.0})
-    with pytest.raises(PlanError, match=r"speed_cmd\.kind"):
-        plan_from_document({"duration_s": 1.0, "speed_cmd": {"kind": "ramp"}})
-    with pytest.raises(PlanError, match=r"plant\."):
-        plan_from_document({"duration_s": 1.0, "plant": {"chassis_mass_kg": -3.0}})
-    with pytest.raises(PlanError, match="unknown scenario"):
-        load_plan("no_such_scenario")
-    bad = tmp_path / "bad.json"
-    bad.write_text("{not json")
-    with pytest.raises(PlanError, match="cannot parse"):
-        load_plan(bad)
+from plant_emulator.scenario import load_scenario
 
 
 def test_emulator_trace_columns_are_the_trace_columns_plus_time() -> None:

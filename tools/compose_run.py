@@ -33,8 +33,7 @@ RESULT_FILES = (
 def prepare(scenario_name: str, controller: str, out: Path) -> list[Path]:
     """Write scenario.json and controller_config.json into ``out``; return the paths."""
     from etwrv.inprocess import default_control_config
-    from etwrv.runfiles import scenario_document
-    from etwrv.scenario import load_scenario
+    from plant_emulator.scenario import load_scenario
 
     out.mkdir(parents=True, exist_ok=True)
     for name in RESULT_FILES:
@@ -46,7 +45,7 @@ def prepare(scenario_name: str, controller: str, out: Path) -> list[Path]:
         for f in dataclasses.fields(config)
     }
     written = [out / "scenario.json", out / "controller_config.json"]
-    written[0].write_text(json.dumps(scenario_document(scenario), indent=1))
+    written[0].write_text(json.dumps(scenario.to_document(), indent=1))
     written[1].write_text(json.dumps(config_doc, indent=1))
     return written
 
@@ -57,10 +56,10 @@ def report(out: Path, mode: str, controller: str, control_rate_hz: float | None 
     from etwrv.busmetrics import bus_metrics
     from etwrv.metrics import compute_metrics
     from etwrv.runfiles import fault_names, join_traces
-    from etwrv.scenario import parse_scenario
+    from plant_emulator.scenario import load_scenario
 
     scenario_file = out / "scenario.json"
-    scenario = parse_scenario(json.loads(scenario_file.read_text()), source=str(scenario_file))
+    scenario = load_scenario(scenario_file)
     stats = json.loads((out / "controller_stats.json").read_text())
     emulator = json.loads((out / "emulator.json").read_text())
     ctrl_trace = out / "controller_trace.csv"

@@ -9,9 +9,9 @@ from pathlib import Path
 from typing import Any
 
 from etwrv.commands.run import MODES, run_to_dir
-from etwrv.scenario import load_scenario
 from etwrv.trace import Trace
 from firmware_py.control.config import CONTROLLERS
+from plant_emulator.scenario import load_scenario
 
 TABLE_KEYS = (
     "balanced", "max_abs_pitch_deg", "final_abs_pitch_deg", "speed_settle_s_max",

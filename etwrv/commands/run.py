@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from etwrv.scenario import Scenario, load_scenario
 from firmware_py.control.config import CONTROLLERS
+from plant_emulator.scenario import Scenario, load_scenario
 
 MODES = ("inprocess", "lockstep", "realtime")
 DEFAULT_MODE = "lockstep"
