@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import signal
 import sys
@@ -13,6 +14,7 @@ from can.typechecking import CanFilter
 
 from etwrv_can.link import CTRL_STATUS_ID, add_bus_arguments, emulator_filters, open_bus_from_args
 from plant_emulator.app import MODES, EmulatorApp, EmulatorConfig, apply_realtime_priority
+from plant_emulator.faults import FaultSpec, parse_fault_option, parse_faults
 from plant_emulator.scenario import ScenarioError, load_scenario
 
 LOG = logging.getLogger("plant_emulator")
@@ -41,8 +43,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-truth", action="store_true", help="do not send PLANT_TRUTH frames")
     p.add_argument("--no-realtime", action="store_true",
                    help="realtime mode without SCHED_FIFO (lockstep never asks for it)")
+    p.add_argument("--fault", action="append", default=[], metavar="KIND:key=value,...",
+                   help="inject a fault (repeatable; docs/faults.md), beside the scenario's "
+                        "[[faults]]")
+    p.add_argument("--faults", type=Path, default=None, metavar="FILE.json",
+                   help="more faults: a JSON file {\"faults\": [...]} (etwrv run writes it)")
+    p.add_argument("--announce-release", action="store_true",
+                   help="print 'released sample=K mono_s=T' at the release (etwrv faults)")
     p.add_argument("-v", "--verbose", action="store_true")
     return p
+
+
+def _faults(args: argparse.Namespace, scenario: object) -> tuple[FaultSpec, ...]:
+    """The scenario's faults, then --faults FILE, then each --fault (ValueError names it)."""
+    out = list(getattr(scenario, "faults", ()))
+    if args.faults is not None:
+        try:
+            doc = json.loads(args.faults.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"--faults {args.faults}: cannot read it ({exc})") from exc
+        items = doc.get("faults") if isinstance(doc, dict) else doc
+        out += parse_faults(items, f"{args.faults}: faults")
+    out += [parse_fault_option(text) for text in args.fault]
+    return tuple(out)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -58,7 +81,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             watchdog_timeout_s=args.watchdog_timeout_s,
             lockstep_timeout_s=args.lockstep_timeout_s, stand_timeout_s=args.stand_timeout_s,
             duration_s=args.duration_s, send_truth=not args.no_truth, tail_s=args.tail_s,
+            announce_release=args.announce_release,
         )
+        faults = _faults(args, plan)
     except (ScenarioError, ValueError) as exc:
         print(f"etwrv-emulator: error: {exc}", file=sys.stderr)
         return 2
@@ -69,7 +94,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:
         print(f"etwrv-emulator: error: cannot open the bus: {exc}", file=sys.stderr)
         return 2
-    app = EmulatorApp(bus, plan, config)
+    app = EmulatorApp(bus, plan, config, faults)
     if config.mode == "realtime" and not args.no_realtime:
         apply_realtime_priority()
 

@@ -26,10 +26,12 @@ at the scenario's initial state with the sample of that very step.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -39,7 +41,11 @@ import can
 from etwrv_can.codec import Codec
 from etwrv_can.link import CTRL_STATUS_ID, DRIVE_TO_HOST
 from etwrv_can.odrive import AxisState, Cmd
+from plant_emulator.dynamics import Vehicle
+from plant_emulator.fault_injector import FaultInjector
+from plant_emulator.faults import FaultSpec
 from plant_emulator.imu_tx import ImuTx
+from plant_emulator.linearize import paper_disturbance_to_physical
 from plant_emulator.plant_sim import TRACE_COLUMNS, PlantSim
 from plant_emulator.rider_tx import RiderTx, TruthTx
 from plant_emulator.scenario import Scenario
@@ -70,6 +76,7 @@ class EmulatorConfig:
     duration_s: float | None = None
     send_truth: bool = True
     tail_s: float = 0.0  # keep publishing after the scenario (tests of the controller's end)
+    announce_release: bool = False  # one stdout line at the release (etwrv's process faults)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -95,13 +102,24 @@ def apply_realtime_priority(priority: int = 40) -> str:
 class EmulatorApp:
     """The wired-up emulator; ``run()`` returns the exit code."""
 
-    def __init__(self, bus: can.BusABC, plan: Scenario, config: EmulatorConfig) -> None:
+    def __init__(self, bus: can.BusABC, plan: Scenario, config: EmulatorConfig,
+                 faults: Sequence[FaultSpec] = ()) -> None:
         self.bus = bus
         self.plan = plan
         self.config = config
         codec = Codec()
         self.sim = PlantSim(plan, codec, self._send, config.nodes, config.directions,
                             config.watchdog_timeout_s)
+        self._lockstep = config.mode == "lockstep"
+        self._sync = codec.frame("SIM_SYNC")  # contract 1: the lockstep sample marker
+        self.rx_errors = 0  # frames the interface could not deliver (malformed datagrams)
+        self._dead = [False, False]
+        self._push_nm = 0.0
+        self.injector: FaultInjector | None = None
+        if any(f.in_emulator for f in faults):
+            self.injector = FaultInjector(
+                faults, self.sim.dt_s, config.nodes, self._bus_send, self,
+                self._lockstep, send_raw=self._raw_sender())
         self.imu_tx = ImuTx(codec)
         self.rider_tx = RiderTx(codec)
         self.truth_tx = TruthTx(codec)
@@ -132,10 +150,76 @@ class EmulatorApp:
 
     # ------------------------------------------------------------------ bus
     def _send(self, msg: can.Message) -> None:
+        inj = self.injector
+        if inj is not None and inj.intercepting:
+            inj.on_send(msg, time.monotonic())
+            return
         try:
             self.bus.send(msg)
         except can.CanError:
             self.tx_errors += 1
+
+    def _bus_send(self, msg: can.Message) -> None:
+        """Past the fault injector (its own output, SIM_SYNC)."""
+        try:
+            self.bus.send(msg)
+        except can.CanError:
+            self.tx_errors += 1
+
+    def _raw_sender(self) -> Any:
+        """udp_multicast: send a raw datagram to the group (python-can internals), else None."""
+        multicast = getattr(self.bus, "_multicast", None)
+        send = getattr(multicast, "send", None)
+        return send if callable(send) else None
+
+    def _recv(self, timeout_s: float) -> can.Message | None:
+        """bus.recv that survives what the interface cannot decode (counted in rx_errors)."""
+        try:
+            return self.bus.recv(timeout_s)
+        except can.CanError:
+            self.rx_errors += 1
+            return None
+
+    # ------------------------------------------------------------------ fault hooks
+    def fail_axis(self, side: int, axis_error: int) -> None:
+        """drive_error: the axis reports the error and drops to IDLE (as ODrive does)."""
+        axis = self.sim.axes[side]
+        axis.axis_error |= axis_error
+        axis.state = AxisState.IDLE
+        axis.drive.enabled = False
+        axis.drive.command(0.0)
+
+    def set_axis_dead(self, side: int, dead: bool) -> None:
+        """drive_dead: silent (the injector drops its frames) and IDLE; back: powered on."""
+        self._dead[side] = dead
+        if dead:
+            self.fail_axis(side, 0)
+
+    def set_push_nm(self, pitch_moment_nm: float) -> None:
+        """push: an extra pitch moment on top of the scenario's disturbance."""
+        self._push_nm = pitch_moment_nm
+        self._apply_disturbance()
+
+    def add_load_kg(self, mass_kg: float) -> None:
+        """load: a new plant with the extra mass, same state (the mass moves with it)."""
+        sim = self.sim
+        params = dataclasses.replace(
+            sim.vehicle_params, load_mass_kg=sim.vehicle_params.load_mass_kg + mass_kg)
+        vehicle = Vehicle(params)
+        vehicle.state[:] = sim.vehicle.state
+        vehicle.fallen = sim.vehicle.fallen
+        sim.vehicle, sim.vehicle_params = vehicle, params
+        self._apply_disturbance()
+
+    def _apply_disturbance(self) -> None:
+        # PlantSim re-sets its disturbance only when the scenario's changes (its cache
+        # _last_dist): set the sum here and mark it current; a later change of the
+        # scenario's disturbance re-sets it without the push (push windows are short).
+        sim = self.sim
+        dist = self.plan.disturbance_paper(sim.t_s) if sim.released else (0.0, 0.0, 0.0)
+        left, right, chassis = paper_disturbance_to_physical(sim.vehicle_params, *dist)
+        sim.vehicle.set_disturbance(left, right, chassis + self._push_nm)
+        sim._last_dist = dist
 
     def on_frame(self, msg: can.Message) -> None:
         """Take one received frame: a command to an axis, or the controller's CTRL_STATUS."""
@@ -148,6 +232,8 @@ class EmulatorApp:
             # back): not a command, so it must not feed the watchdog.
             return
         for i, axis in enumerate(self.sim.axes):
+            if self._dead[i] and aid >> 5 == self.config.nodes[i]:
+                return  # drive_dead: nobody listens
             if axis.on_frame(msg, self.sim_s):
                 self.last_frame_sim_s[i] = self.sim_s
                 if aid == self._torque_ids[i]:
@@ -173,6 +259,9 @@ class EmulatorApp:
         """Publish sample k (releasing the vehicle when both axes went closed loop)."""
         sim = self.sim
         k = self.k
+        inj = self.injector
+        if inj is not None:
+            inj.begin_sample(k, sim.t_s if sim.released else None, time.monotonic())
         for axis in sim.axes:
             axis.poll(self.sim_s)  # watchdog, reboot
         if k % self._hb_every == 0:
@@ -182,6 +271,8 @@ class EmulatorApp:
                 sim.release()
                 self.release_sim_s = self.sim_s
                 self.release_mono_s = time.monotonic()
+                if self.config.announce_release:
+                    print(f"released sample={k} mono_s={self.release_mono_s:.6f}", flush=True)
         for axis in sim.axes:
             axis.publish_estimates()
         sim.imu.sample(sim.vehicle)
@@ -194,6 +285,11 @@ class EmulatorApp:
         if self.config.send_truth and k % self._truth_every == 0:
             st = sim.vehicle.state
             self._send(self.truth_tx.encode(st[2], st[1], st[4]))
+        if inj is not None:
+            inj.end_sample(time.monotonic())
+        if self._lockstep:  # contract 1: every frame of sample k is out
+            self._sync.values.SAMPLE_CNT = k & 0xFFFFFFFF
+            self._bus_send(self._sync.encode())
         self._torque_seen[0] = self._torque_seen[1] = False
         self._acked = False
 
@@ -227,7 +323,7 @@ class EmulatorApp:
         loop (none from an IDLE one: a dead controller does not slow the emulator down once the
         drives' watchdogs fired)."""
         deadline = time.monotonic() + timeout_s
-        recv = self.bus.recv
+        recv = self._recv
         axes = self.sim.axes
         seen = self._torque_seen
         closed = AxisState.CLOSED_LOOP_CONTROL
@@ -243,7 +339,7 @@ class EmulatorApp:
         return True
 
     def _drain(self) -> None:
-        recv = self.bus.recv
+        recv = self._recv
         msg = recv(0.0)
         while msg is not None:
             self.on_frame(msg)
@@ -255,7 +351,7 @@ class EmulatorApp:
         Re-aligns the lockstep pairing: afterwards every frame the controller sends answers a
         sample published later, so "both torques after sample k" are those of cycle k.
         """
-        recv = self.bus.recv
+        recv = self._recv
         end = time.monotonic() + limit_s
         while time.monotonic() < end:
             msg = recv(silence_s)
@@ -272,7 +368,7 @@ class EmulatorApp:
         axes send their heartbeats every 100 ms of wall time, as powered drives do (so that a
         "drives present" check, e.g. the compose healthcheck, sees them). Bounded by
         ``stand_timeout_s`` of wall time."""
-        recv = self.bus.recv
+        recv = self._recv
         now = time.monotonic()
         end = now + self.config.stand_timeout_s
         next_heartbeat = now
@@ -313,9 +409,10 @@ class EmulatorApp:
 
     def run_realtime(self) -> None:
         """Physics on its own clock, torque applied as it arrives."""
-        recv = self.bus.recv
+        recv = self._recv
         clock = time.monotonic
         period = self.dt_s
+        inj = self.injector
         next_deadline = start_s = clock()
         while not self._done():
             mono = clock()
@@ -324,7 +421,11 @@ class EmulatorApp:
             # Receive until the deadline; when late, still take what is already queued, so that
             # catch-up steps see the commands that arrived meanwhile (and feed the watchdog).
             while True:
-                remaining = next_deadline - clock()
+                now = clock()
+                remaining = next_deadline - now
+                if inj is not None and inj.next_release_mono_s < next_deadline:
+                    inj.release_due(now)  # frames held back by a delay fault
+                    remaining = min(remaining, inj.next_release_mono_s - now)
                 msg = recv(remaining if remaining > 0.0 else 0.0)
                 if msg is not None:
                     self.on_frame(msg)
@@ -367,6 +468,11 @@ class EmulatorApp:
                     ("0" if i == fault_i else repr(v)) for i, v in enumerate(row)
                 ) + "\n")
         (out_dir / "emulator.json").write_text(json.dumps(self.summary(), indent=1))
+        if self.injector is not None:
+            with (out_dir / "faults.log").open("w", encoding="utf-8") as fh:
+                for e in self.injector.events:
+                    fh.write(f"t_s={e['t_s']} sample={e['sample']} mono_s={e['mono_s']} "
+                             f"{e['event']} {e['fault']} frames={e['frames']}\n")
 
     def summary(self) -> dict[str, Any]:
         """What happened, for the orchestrator and the tests."""
@@ -389,4 +495,7 @@ class EmulatorApp:
             "max_behind_s": round(self.max_behind_s, 6),
             "lockstep_timeouts": self.lockstep_timeouts,
             "tx_errors": self.tx_errors,
+            "rx_errors": self.rx_errors,
+            "faults": [] if self.injector is None else self.injector.summary(),
+            "fault_events": [] if self.injector is None else self.injector.events,
         }
