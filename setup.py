@@ -24,6 +24,7 @@ NATIVE_MODULES = [
     "plant_emulator/drive.py",
     "plant_emulator/odrive_axis.py",
     "plant_emulator/imu.py",
+    "plant_emulator/plant.py",
     "plant_emulator/plant_sim.py",
 ]
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from plant_emulator.plant_sim import RUN_COLUMNS
+from plant_emulator.plant import RUN_COLUMNS
 
 COLUMNS: tuple[str, ...] = RUN_COLUMNS
 _INDEX = {name: i for i, name in enumerate(COLUMNS)}

@@ -42,6 +42,7 @@ IMU_IDS: tuple[int, ...] = (0x174, 0x178, 0x17C)
 RIDER_CMD_ID = 0x1A0
 CTRL_STATUS_ID = 0x300
 PLANT_TRUTH_ID = 0x7F0
+SIM_SYNC_ID = 0x7F1  # lockstep only: the emulator's end-of-sample marker
 
 _BUS_KEYWORDS = ("channel", "interface", "bitrate", "fd", "data_bitrate", "timing")
 
@@ -111,7 +112,8 @@ def _exact(ids: Iterable[int]) -> list[CanFilter]:
 
 
 def controller_filters(node_ids: Iterable[int]) -> list[CanFilter]:
-    """Drive -> host frames of ``node_ids``, the three IMU frames and the rider command.
+    """Drive -> host frames of ``node_ids``, the three IMU frames, the rider command and the
+    lockstep marker SIM_SYNC (never on a vehicle's bus; harmless there).
 
     Ordered by rate (IMU and encoder estimates every cycle first): where the interface filters
     in ``BusABC.recv`` (udp_multicast, virtual), python-can tries them in this order; the kernel
@@ -120,7 +122,7 @@ def controller_filters(node_ids: Iterable[int]) -> list[CanFilter]:
     estimates = [n << 5 | Cmd.GET_ENCODER_ESTIMATES for n in nodes]
     rest = [n << 5 | cmd for n in nodes for cmd in DRIVE_TO_HOST
             if cmd != Cmd.GET_ENCODER_ESTIMATES]
-    return _exact([*IMU_IDS, *estimates, RIDER_CMD_ID, *rest])
+    return _exact([*IMU_IDS, *estimates, RIDER_CMD_ID, *rest, SIM_SYNC_ID])
 
 
 def emulator_filters(node_ids: Iterable[int]) -> list[CanFilter]:

@@ -42,7 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--status-rate-hz", type=float, default=100.0)
     p.add_argument("--vel-limit-turns-s", type=float, default=400.0,
                    help="Set_Limits velocity limit (see docs/processes.md: torque-mode clamp)")
-    p.add_argument("--sensor-timeout-cycles", type=int, default=3)
+    p.add_argument("--sensor-timeout-cycles", type=int, default=None,
+                   help="IMU and encoder ride-through intervals in cycles (default: "
+                        "SafetyConfig's, from physics: docs/safety.md)")
     p.add_argument("--sync-timeout-s", type=float, default=0.5)
     p.add_argument("--arming-timeout-s", type=float, default=10.0)
     p.add_argument("--exit-on-safe", action="store_true",
@@ -68,6 +70,15 @@ def load_control_config(path: Path | None) -> ControlConfig:
     return ControlConfig.from_mapping(table)
 
 
+def ride_through_args(cycles: int | None, rate_hz: float) -> dict[str, float]:
+    """SafetyConfig's ride-through intervals from ``--sensor-timeout-cycles`` (none: defaults)."""
+    if cycles is None:
+        return {}
+    if cycles < 1:
+        raise ValueError(f"--sensor-timeout-cycles must be >= 1, got {cycles}")
+    return {"imu_ride_through_s": cycles / rate_hz, "encoder_ride_through_s": cycles / rate_hz}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""
     args = build_parser().parse_args(argv)
@@ -80,7 +91,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         config = AppConfig(
             rate_hz=args.rate_hz, trigger=args.trigger, controller=args.controller,
             backend=args.backend, control=control,
-            safety=SafetyConfig(sensor_timeout_cycles=args.sensor_timeout_cycles,
+            safety=SafetyConfig(**ride_through_args(args.sensor_timeout_cycles, args.rate_hz),
                                 torque_limit_nm=control.torque_limit_nm,
                                 fall_limit_rad=control.fall_limit_rad,
                                 arming_timeout_s=args.arming_timeout_s),

@@ -30,18 +30,22 @@ import can
 import numpy as np
 
 from etwrv_can.codec import Codec
-from etwrv_can.link import IMU_IDS, RIDER_CMD_ID
+from etwrv_can.link import IMU_IDS, RIDER_CMD_ID, SIM_SYNC_ID
 from firmware_py.control.config import ControlConfig
 from firmware_py.fixed.select import make_control_step
 from firmware_py.imu_reader import ImuReader
 from firmware_py.loop import TRIGGER_SYNC, TRIGGER_TIMER, FixedStepLoop
 from firmware_py.odrive_client import OdriveClient, OdriveClientConfig
+from firmware_py.predictor import SamplePredictor
 from firmware_py.rider_reader import RiderReader
 from firmware_py.safety import LifeState, SafetyConfig, SafetyMonitor, saturate_torque_nm
 from firmware_py.signals import (
     FAULT_FALL,
+    FAULT_NONE,
     FAULT_NONFINITE_INPUT,
     FAULT_NONFINITE_OUTPUT,
+    FAULT_PREDICTED,
+    FAULT_TIMING,
     Commands,
     Measurements,
     TorqueOutput,
@@ -55,6 +59,10 @@ TRACE_COLUMNS: tuple[str, ...] = (
     "torque_left_nm", "torque_right_nm", "latency_s",
 )
 _TRACE_CHUNK = 30_000  # rows per block (60 s at 500 Hz); a new block is the only allocation
+# Timer trigger: the step's dt is the measured time since the last cycle, clamped to
+# [_DT_MIN_PERIODS, _DT_MAX_PERIODS] periods (a 50 ms stall integrates 50 ms, not 2 ms).
+_DT_MIN_PERIODS = 0.25
+_DT_MAX_PERIODS = 50.0
 
 
 @dataclass(frozen=True)
@@ -127,16 +135,25 @@ class ControllerApp:
             period_s=self.period_s, trigger=config.trigger, sample_ready=self.sample_ready,
             sync_timeout_s=config.sync_timeout_s, on_wait=self.announce,
         )
-        # Sample bookkeeping.
+        self.predictor = SamplePredictor(config.control, self.period_s)
+        # Sample bookkeeping (sequence numbers seen, time of the newest valid sample).
         self._imu_seen = 0
         self._enc_seen_l = 0
         self._enc_seen_r = 0
         self._imu_cycle = 0
-        self._enc_cycle_l = 0
-        self._enc_cycle_r = 0
+        self._imu_time_s = 0.0
+        self._enc_time_l_s = 0.0
+        self._enc_time_r_s = 0.0
+        self._last_cycle_mono_s = math.nan
+        self._timing_seen = 0
+        self.predicted_cycles = 0
         self.last_sample_cycle = -1
         self._sample_mono_s = math.nan
         self._virtual_s = 0.0
+        # Lockstep: SIM_SYNC markers (one cycle per marker once the first one is heard).
+        self.sync_markers = 0
+        self._sync_used = 0
+        self.sync_lost = False
         # Outcome.
         self.shutdown_done = False
         self._law_acked = False  # sync: the first cycle with the law's torques was acknowledged
@@ -145,6 +162,7 @@ class ControllerApp:
         self._start_mono_s = 0.0
         self.stop_requested = False
         self.tx_errors = 0
+        self.status_bits = FAULT_NONE  # per-cycle status bits (predicted, timing anomaly)
         # Trace and latency (preallocated blocks).
         self._blocks: list[np.ndarray] = [np.zeros((_TRACE_CHUNK, len(TRACE_COLUMNS)))]
         self._row = 0
@@ -163,11 +181,18 @@ class ControllerApp:
                 self._sample_mono_s = mono_s
         elif aid == RIDER_CMD_ID:
             self.rider.on_frame(msg, now)
+        elif aid == SIM_SYNC_ID:
+            if self.sync and not msg.is_remote_frame:
+                self.sync_markers += 1
         elif not self.left.on_frame(msg, now):
             self.right.on_frame(msg, now)
 
     def sample_ready(self) -> bool:
-        """A complete sensor sample (IMU and both encoders) newer than the last cycle's."""
+        """Time for a cycle: with the sync trigger once SIM_SYNC is heard, a marker not yet
+        used (whatever frames of that sample arrived); otherwise a complete sensor sample (IMU
+        and both encoders) newer than the last cycle's."""
+        if self.sync_markers:
+            return self.sync_markers != self._sync_used
         return (
             self.imu.sample_seq != self._imu_seen
             and self.left.encoder_seq != self._enc_seen_l
@@ -178,26 +203,40 @@ class ControllerApp:
     def on_cycle(self, mono_s: float, cycle: int) -> None:
         """One control cycle (see the module docstring)."""
         if self.sync:
+            # A cycle without its marker (or sample) is the loop's sync timeout: the emulator
+            # is gone (wall time), not a sensor gap.
+            self.sync_lost = not self.sample_ready()
+            self._sync_used = self.sync_markers
             self._virtual_s = (cycle + 1) * self.period_s
+            dt = self.period_s
+        else:
+            last = self._last_cycle_mono_s
+            dt = self.period_s if last != last else mono_s - last
+            lo = _DT_MIN_PERIODS * self.period_s
+            hi = _DT_MAX_PERIODS * self.period_s
+            dt = lo if dt < lo else (hi if dt > hi else dt)
+        self._last_cycle_mono_s = mono_s
         now = self._now(mono_s)
         left, right, safety, imu = self.left, self.right, self.safety, self.imu
-        # Sample ages (in cycles since the newest sample of each source).
-        if imu.sample_seq != self._imu_seen:
+        # New samples this cycle, and the time of the newest of each source.
+        imu_new = imu.sample_seq != self._imu_seen
+        left_new = left.encoder_seq != self._enc_seen_l
+        right_new = right.encoder_seq != self._enc_seen_r
+        if imu_new:
             self._imu_seen = imu.sample_seq
             self._imu_cycle = cycle
+            self._imu_time_s = now
             self.last_sample_cycle = cycle
-        if left.encoder_seq != self._enc_seen_l:
+        if left_new:
             self._enc_seen_l = left.encoder_seq
-            self._enc_cycle_l = cycle
-        if right.encoder_seq != self._enc_seen_r:
+            self._enc_time_l_s = now
+        if right_new:
             self._enc_seen_r = right.encoder_seq
-            self._enc_cycle_r = cycle
-        imu_age = cycle - self._imu_cycle
-        enc_age = cycle - min(self._enc_cycle_l, self._enc_cycle_r)
-        if self.sync and self._imu_cycle != cycle:
-            # Sync trigger: a cycle without a new sample is a sync timeout (the emulator is
-            # the clock, so no sample for sync_timeout_s means it is gone).
-            imu_age = enc_age = self.config.safety.sensor_timeout_cycles
+            self._enc_time_r_s = now
+        imu_age = now - self._imu_time_s
+        enc_age = now - min(self._enc_time_l_s, self._enc_time_r_s)
+        if self.sync and self.sync_lost:
+            imu_age = enc_age = math.inf
         left.poll(now)
         right.poll(now)
         if self.stop_requested and not safety.latched:
@@ -206,34 +245,56 @@ class ControllerApp:
         if state == LifeState.INIT:
             safety.begin_arming(now, cycle)
         elif state == LifeState.ARMING:
-            if self._imu_cycle == cycle:
-                self.step.observe(self.meas, self.period_s)  # on the stand: estimator only
+            if imu_new:
+                self.step.observe(self.meas, dt)  # on the stand: estimator only
             safety.check_arming(now, cycle)
             if left.running and right.running:
                 safety.armed(cycle)
-                self._imu_cycle = self._enc_cycle_l = self._enc_cycle_r = cycle
-                imu_age = enc_age = 0
+                self._imu_time_s = self._enc_time_l_s = self._enc_time_r_s = now
+                imu_age = enc_age = 0.0
+                step = self.step
+                self.predictor.start(step.pitch_rad, step.pitch_rate_rad_s, step.speed_m_s)
         drive_faults = left.fault_bits | right.fault_bits
+        rider = self.rider
+        rider_fresh = now - rider.stamp_s <= rider.timeout_s
         safety.update(cycle, imu_age, enc_age, imu.errors_total, drive_faults, self.meas,
-                      self.step.pitch_rad, self.rider.rider_ok(now), self.rider_cmd)
+                      self.step.pitch_rad, rider.enable and rider_fresh, self.rider_cmd,
+                      self.step.speed_m_s, rider_fresh and not rider.enable)
         out = self.out
         law_torques = False
+        status = FAULT_NONE
+        timing = imu.timing_total
+        if timing != self._timing_seen:
+            self._timing_seen = timing
+            status |= FAULT_TIMING
         if safety.torque_allowed:
-            self.step.update(self.meas, safety.cmd_out, self.period_s, out)
+            predictor = self.predictor
+            if predictor.fill(self.meas, imu_new, left_new, right_new, dt):
+                self.predicted_cycles += 1
+                status |= FAULT_PREDICTED
+            self.step.update(self.meas, safety.cmd_out, dt, out)
             fault = out.fault
             tl = out.torque_left_nm
             tr = out.torque_right_nm
+            applied = 0.0
             if fault & FAULT_NONFINITE_OUTPUT or not (math.isfinite(tl) and math.isfinite(tr)):
                 safety.output_fault(cycle)
             elif fault & (FAULT_FALL | FAULT_NONFINITE_INPUT):
                 safety.trip(fault & (FAULT_FALL | FAULT_NONFINITE_INPUT), cycle)
             else:
-                left.set_torque(saturate_torque_nm(tl, self.torque_limit_nm))
-                right.set_torque(saturate_torque_nm(tr, self.torque_limit_nm))
+                tl = saturate_torque_nm(tl, self.torque_limit_nm)
+                tr = saturate_torque_nm(tr, self.torque_limit_nm)
+                left.set_torque(tl)
+                right.set_torque(tr)
+                applied = tl + tr
                 law_torques = True
+            step = self.step
+            predictor.learn(applied, step.pitch_rad, step.pitch_rate_rad_s, step.speed_m_s,
+                            imu_new, left_new and right_new, dt)
         else:
             out.torque_left_nm = 0.0
             out.torque_right_nm = 0.0
+        self.status_bits = status
         if safety.latched and not self.shutdown_done:
             self._enter_safe(now, mono_s, cycle)  # ends with CTRL_STATUS
         elif cycle % self._status_every == 0:
@@ -275,7 +336,7 @@ class ControllerApp:
     def send_status(self, cycle: int) -> None:
         """Send CTRL_STATUS (state, faults, counters, estimates); never raises."""
         msg = self._status.encode(
-            int(self.safety.state), self.safety.fault | self.out.fault, cycle,
+            int(self.safety.state), self.safety.fault | self.out.fault | self.status_bits, cycle,
             min(self.loop.stats.overruns, 255), self.step.pitch_rad, self.step.speed_m_s,
         )
         try:

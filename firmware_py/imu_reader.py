@@ -1,18 +1,23 @@
 """IMU end on the controller side: validate the three MM7.10-layout frames and assemble one
 sample into ``Measurements``. I/O-free; never raises on bad input.
 
-Checks per frame, in this order, each failure counted by name and the frame dropped:
-``bad_dlc`` (length != 8), ``bad_crc`` (CRC-8/SAE-J1850 over bytes 0..6 != byte 7),
-``bad_status`` (a status nibble != 0), ``out_of_range`` (a raw value outside the DBC range, e.g.
-0xFFFF "not available"). Then across frames: the three frames of one sample must carry the same
-MSG_CNT; a frame with another counter while a sample is partly assembled abandons that sample
-(``bad_counter``), as does a repeated frame of the same counter. A completed sample is
-``stale`` when its frames arrived more than ``max_skew_s`` apart or when its MSG_CNT equals the
-last accepted one (a frozen sensor). Only a complete, valid sample reaches ``Measurements``
-(rad/s, m/s², ISO 8855 axes exactly as on the bus); ``sample_seq`` then increments and
-``sample_stamp_s`` is the arrival time of its last frame. Counter jumps are counted as
-``missed_samples`` (informational). Remote frames on IMU IDs are counted in ``remote`` and
-ignored.
+Sensor errors, per frame, in this order, each counted by name and the frame dropped (these, and
+only these, feed the safety logic's error budget, ``errors_total``): ``bad_dlc`` (length != 8),
+``bad_crc`` (CRC-8/SAE-J1850 over bytes 0..6 != byte 7), ``bad_status`` (a status nibble != 0),
+``out_of_range`` (a raw value outside the DBC range, e.g. 0xFFFF "not available").
+
+Timing anomalies, counted apart (``timing_total``; never an error): the frames of one sample
+are assembled by MSG_CNT in ``ASSEMBLY_SLOTS`` slots, so reordered frames of interleaved
+samples still make their samples; ``duplicate`` (a frame of a sample already held), ``late``
+(a frame of a sample older than the newest accepted, within ``counter_window_s`` of it; beyond
+that window the 4-bit counter is ambiguous and a frame counts as new), ``repeated_counter`` (the
+MSG_CNT of the newest accepted sample again: a frozen sensor), ``abandoned`` (a partly
+assembled sample pushed out by a newer one), ``skewed`` (a complete sample whose frames arrived
+more than ``max_skew_s`` apart: still used, its values belong together). Only a complete sample
+newer than the last one reaches ``Measurements`` (rad/s, m/s², ISO 8855 axes exactly as on the
+bus); ``sample_seq`` then increments and ``sample_stamp_s`` is the arrival time of its last
+frame. Counter jumps are counted as ``missed_samples`` (informational). Remote frames on IMU IDs
+are counted in ``remote`` and ignored.
 
 Real-time safe after construction: ``on_frame`` allocates nothing of ours.
 """
@@ -30,37 +35,47 @@ from firmware_py.signals import Measurements
 G_STANDARD = 9.80665
 RAD_PER_DEG = math.pi / 180.0
 IMU_TX1_ID, IMU_TX2_ID, IMU_TX3_ID = 0x174, 0x178, 0x17C
-REJECTIONS = ("bad_dlc", "bad_crc", "bad_status", "out_of_range", "bad_counter", "stale")
+REJECTIONS = ("bad_dlc", "bad_crc", "bad_status", "out_of_range")
+TIMING = ("duplicate", "late", "repeated_counter", "abandoned", "skewed")
+ASSEMBLY_SLOTS = 4  # samples assembled at once (slot = MSG_CNT mod 4)
 
 
 class ImuReader:
     """Assembles IMU samples from TX1/TX2/TX3 (see the module docstring)."""
 
-    def __init__(self, codec: Codec, meas: Measurements, max_skew_s: float = 0.0015) -> None:
+    def __init__(self, codec: Codec, meas: Measurements, max_skew_s: float = 0.0015,
+                 counter_window_s: float = 0.008) -> None:
         if not (math.isfinite(max_skew_s) and max_skew_s > 0.0):
             raise ValueError(f"max_skew_s must be finite and > 0, got {max_skew_s!r}")
+        if not (math.isfinite(counter_window_s) and counter_window_s > 0.0):
+            raise ValueError(f"counter_window_s must be finite and > 0, got {counter_window_s!r}")
         self._meas = meas
         self.max_skew_s = max_skew_s
+        self.counter_window_s = counter_window_s
         self._fc = (codec.frame("IMU_TX1"), codec.frame("IMU_TX2"), codec.frame("IMU_TX3"))
         for fc, fid in zip(self._fc, (IMU_TX1_ID, IMU_TX2_ID, IMU_TX3_ID), strict=True):
             if fc.arbitration_id != fid:
                 raise ValueError(f"{fc.layout.name}: DBC ID {fc.arbitration_id:#x} != {fid:#x}")
-        # Rejections (REJECTIONS) and informational counters.
+        # Sensor errors (REJECTIONS), timing anomalies (TIMING), informational counters.
         self.bad_dlc = 0
         self.bad_crc = 0
         self.bad_status = 0
         self.out_of_range = 0
-        self.bad_counter = 0
-        self.stale = 0
+        self.duplicate = 0
+        self.late = 0
+        self.repeated_counter = 0
+        self.abandoned = 0
+        self.skewed = 0
         self.missed_samples = 0
         self.remote = 0
         self.frames_ok = 0
-        # Sample being assembled.
-        self._have = 0
-        self._cnt = -1
-        self._first_s = 0.0
-        self._rate = [0.0, 0.0, 0.0]  # yaw (z), roll (x), pitch (y) in rad/s, frame order
-        self._acc = [0.0, 0.0, 0.0]  # ay, ax, az in m/s²
+        # Samples being assembled, one slot per MSG_CNT mod ASSEMBLY_SLOTS.
+        n = ASSEMBLY_SLOTS
+        self._slot_cnt = [-1] * n
+        self._slot_have = [0] * n
+        self._slot_first_s = [0.0] * n
+        self._slot_rate = [[0.0, 0.0, 0.0] for _ in range(n)]  # yaw (z), roll (x), pitch (y)
+        self._slot_acc = [[0.0, 0.0, 0.0] for _ in range(n)]  # ay, ax, az in m/s²
         # Last accepted sample.
         self.sample_seq = 0
         self.sample_stamp_s = -math.inf
@@ -70,9 +85,14 @@ class ImuReader:
 
     @property
     def errors_total(self) -> int:
-        """Sum of all rejections (what the safety logic budgets)."""
-        return (self.bad_dlc + self.bad_crc + self.bad_status + self.out_of_range
-                + self.bad_counter + self.stale)
+        """Sum of the sensor errors (what the safety logic budgets)."""
+        return self.bad_dlc + self.bad_crc + self.bad_status + self.out_of_range
+
+    @property
+    def timing_total(self) -> int:
+        """Sum of the timing anomalies (counted apart, never an error)."""
+        return (self.duplicate + self.late + self.repeated_counter + self.abandoned
+                + self.skewed)
 
     @property
     def rejected(self) -> int:
@@ -85,8 +105,12 @@ class ImuReader:
         return self.sample_seq
 
     def rejections(self) -> dict[str, int]:
-        """The rejection counters by name (for statistics; allocates, not for the hot path)."""
+        """The sensor-error counters by name (for statistics; allocates, not for the hot path)."""
         return {name: getattr(self, name) for name in REJECTIONS}
+
+    def timing(self) -> dict[str, int]:
+        """The timing-anomaly counters by name (for statistics; allocates)."""
+        return {name: getattr(self, name) for name in TIMING}
 
     def on_frame(self, msg: can.Message, now_s: float) -> bool:
         """Take a frame; True when it carried an IMU ID (accepted or rejected)."""
@@ -135,31 +159,47 @@ class ImuReader:
 
     def _assemble(self, index: int, cnt: int, rate_deg_s: float, acc_g: float,
                   now_s: float) -> None:
+        last = self.last_counter
+        if last >= 0:
+            ahead = (cnt - last) & 0xF
+            if ahead == 0:
+                self.repeated_counter += 1  # frozen sensor: never a new sample
+                return
+            if ahead >= 8 and now_s - self.sample_stamp_s < self.counter_window_s:
+                self.late += 1  # older than the newest sample: the newest wins
+                return
+        slot = cnt & (ASSEMBLY_SLOTS - 1)
         bit = 1 << index
-        if self._have and (cnt != self._cnt or self._have & bit):
-            self.bad_counter += 1  # the partly assembled sample is abandoned
-            self._have = 0
-        if not self._have:
-            self._cnt = cnt
-            self._first_s = now_s
-        self._have |= bit
-        self._rate[index] = rate_deg_s * RAD_PER_DEG
-        self._acc[index] = acc_g * G_STANDARD
-        if self._have != 0b111:
+        have = self._slot_have[slot]
+        if have and self._slot_cnt[slot] != cnt:
+            self.abandoned += 1  # a partly assembled older sample gives way
+            have = 0
+        elif have & bit:
+            self.duplicate += 1
             return
-        self._have = 0
-        if now_s - self._first_s > self.max_skew_s or cnt == self.last_counter:
-            self.stale += 1
+        if not have:
+            self._slot_cnt[slot] = cnt
+            self._slot_first_s[slot] = now_s
+        have |= bit
+        self._slot_rate[slot][index] = rate_deg_s * RAD_PER_DEG
+        self._slot_acc[slot][index] = acc_g * G_STANDARD
+        if have != 0b111:
+            self._slot_have[slot] = have
             return
-        if self.last_counter >= 0:
-            self.missed_samples += (cnt - self.last_counter - 1) & 0xF
+        self._slot_have[slot] = 0
+        if now_s - self._slot_first_s[slot] > self.max_skew_s:
+            self.skewed += 1  # late frames, values still of one sample: used
+        if last >= 0:
+            self.missed_samples += (cnt - last - 1) & 0xF
         self.last_counter = cnt
+        rate = self._slot_rate[slot]
+        acc = self._slot_acc[slot]
         m = self._meas
-        m.gyro_z_rad_s = self._rate[0]
-        m.gyro_x_rad_s = self._rate[1]
-        m.gyro_y_rad_s = self._rate[2]
-        m.accel_y_m_s2 = self._acc[0]
-        m.accel_x_m_s2 = self._acc[1]
-        m.accel_z_m_s2 = self._acc[2]
+        m.gyro_z_rad_s = rate[0]
+        m.gyro_x_rad_s = rate[1]
+        m.gyro_y_rad_s = rate[2]
+        m.accel_y_m_s2 = acc[0]
+        m.accel_x_m_s2 = acc[1]
+        m.accel_z_m_s2 = acc[2]
         self.sample_seq += 1
         self.sample_stamp_s = now_s

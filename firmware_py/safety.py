@@ -1,11 +1,15 @@
-"""The controller's life cycle and fault reactions (the fault table is in docs/safety.md).
+"""The controller's life cycle and graded fault reactions (the fault table is in docs/safety.md).
 
 ``INIT → ARMING → RUNNING``; from RUNNING a lost rider command goes to ``STOPPING`` (keep
-balancing, ramp the speed command to 0) and back when the rider returns; anything that makes
-balancing impossible goes to ``SAFE`` (a sensor lost, a fall, a non-finite measurement, a stop
-request) or ``FAULT`` (a drive error or lost heartbeat, IMU errors beyond the budget, a
-non-finite control output, a failed bring-up). SAFE and FAULT latch: torque 0, axes IDLE, the
-fault code on the bus, until the process restarts.
+balancing, ramp the speed command to 0) and back when the rider returns. A sensor missing for
+less than its fault-tolerant interval is ridden through (the cycle runs on a prediction, see
+firmware_py/predictor.py) and changes no state. Beyond it, or with IMU errors beyond the
+budget, the state is ``DEGRADED``: keep balancing on what is left, ramp to standstill, warn the
+rider (FAULT_RIDER_WARNING), hold upright at standstill until the rider disables or
+``degraded_hold_s`` passed, then SAFE. Torque off only when balancing is impossible or lost:
+``SAFE`` (both sensors beyond their interval, a fall, a non-finite estimate, a stop request)
+or ``FAULT`` (a drive in error or silent, a non-finite control output, a failed bring-up).
+DEGRADED, SAFE and FAULT latch: only a restart (a human) leaves them.
 
 Real-time safe: :meth:`SafetyMonitor.update` allocates nothing and never raises on bad numbers.
 The monitor does no I/O; the application acts on :attr:`SafetyMonitor.state`.
@@ -28,6 +32,7 @@ from firmware_py.signals import (
     FAULT_NONFINITE_INPUT,
     FAULT_NONFINITE_OUTPUT,
     FAULT_RIDER_LOST,
+    FAULT_RIDER_WARNING,
     Commands,
     Measurements,
 )
@@ -42,34 +47,48 @@ class LifeState(IntEnum):
     SAFE = 3
     FAULT = 4
     STOPPING = 5
+    DEGRADED = 6
 
 
 # Bits whose reaction is FAULT (the rest of the torque-off bits give SAFE).
-_FAULT_STATE_BITS = (
-    FAULT_IMU_ERRORS | FAULT_NONFINITE_OUTPUT | FAULT_DRIVE_ERROR | FAULT_HEARTBEAT_LOST
-)
+_FAULT_STATE_BITS = FAULT_NONFINITE_OUTPUT | FAULT_DRIVE_ERROR | FAULT_HEARTBEAT_LOST
 
 
 @dataclass(frozen=True)
 class SafetyConfig:
-    """Thresholds of the fault table; every field is checked on construction."""
+    """Thresholds of the fault table; every field is checked on construction.
 
-    sensor_timeout_cycles: int = 3
-    imu_error_budget: float = 5.0
+    The sensor intervals come from the physics of docs/safety.md ("Fault-tolerant time
+    intervals"): open-loop prediction error with the unstable pole 5.6 1/s (τ 0.18 s) stays
+    under 1° of pitch for 0.23 s with a 0.5 rad/s² model error; 0.2 s is the IMU interval.
+    """
+
+    # Ride-through intervals: a sensor missing this long is ridden through on the prediction.
+    imu_ride_through_s: float = 0.2
+    encoder_ride_through_s: float = 0.2
+    # IMU errors (CRC, DLC, status, range): a leaky bucket; a 10-frame burst fits, then DEGRADED.
+    imu_error_budget: float = 20.0
     imu_error_leak_per_cycle: float = 0.1
     fall_limit_rad: float = math.radians(30.0)
     torque_limit_nm: float = 50.0
     stop_decel_m_s2: float = 0.5
+    # DEGRADED: at standstill (|v| below this with a zero speed command) hold upright this long,
+    # or until the rider disables (RIDER_CMD ENABLE = 0), then SAFE (torque 0, IDLE).
+    standstill_speed_m_s: float = 0.05
+    degraded_hold_s: float = 30.0
     arming_timeout_s: float = 5.0
 
     def __post_init__(self) -> None:
         checks = (
-            ("sensor_timeout_cycles", self.sensor_timeout_cycles >= 1),
+            ("imu_ride_through_s", 0.0 < self.imu_ride_through_s < 10.0),
+            ("encoder_ride_through_s", 0.0 < self.encoder_ride_through_s < 10.0),
             ("imu_error_budget", self.imu_error_budget >= 0.0),
             ("imu_error_leak_per_cycle", self.imu_error_leak_per_cycle >= 0.0),
             ("fall_limit_rad", 0.0 < self.fall_limit_rad < math.pi / 2),
             ("torque_limit_nm", 0.0 < self.torque_limit_nm < 1e4),
             ("stop_decel_m_s2", 0.0 < self.stop_decel_m_s2 < 100.0),
+            ("standstill_speed_m_s", 0.0 < self.standstill_speed_m_s < 10.0),
+            ("degraded_hold_s", 0.0 <= self.degraded_hold_s < 3600.0),
             ("arming_timeout_s", 0.0 < self.arming_timeout_s < 600.0),
         )
         for name, ok in checks:
@@ -94,9 +113,9 @@ class SafetyMonitor:
 
     Call :meth:`begin_arming`, then :meth:`armed` once both drives are in closed loop, then
     :meth:`update` every cycle. :attr:`cmd_out` is the command the control step must use: the
-    rider's command while it is valid, a ramp to 0 (holding the last yaw reference) while it is
-    not. :attr:`fault` accumulates every fault bit seen; :attr:`cause` is the first bit that
-    took the torque away.
+    rider's command in RUNNING, a ramp to 0 (holding the last yaw reference) in STOPPING and
+    DEGRADED. :attr:`fault` accumulates every fault bit seen; :attr:`cause` is the first bit
+    that took the torque away (or, in DEGRADED, that degraded the ride).
     """
 
     def __init__(self, config: SafetyConfig, period_s: float) -> None:
@@ -110,14 +129,16 @@ class SafetyMonitor:
         self.cycle_entered = -1  # cycle at which the current state was entered
         self.cmd_out = Commands()
         self.imu_error_level = 0.0
+        self.standstill_s = 0.0  # DEGRADED: time held at standstill so far
         self._imu_errors_seen = 0
         self._arming_started_s = 0.0
         self._ramp_step_m_s = config.stop_decel_m_s2 * self.period_s
 
     @property
     def torque_allowed(self) -> bool:
-        """True in RUNNING and STOPPING: the control step's torque may go to the drives."""
-        return self.state == LifeState.RUNNING or self.state == LifeState.STOPPING
+        """True in RUNNING, STOPPING and DEGRADED: the control step's torque goes to the drives."""
+        s = self.state
+        return s == LifeState.RUNNING or s == LifeState.STOPPING or s == LifeState.DEGRADED
 
     @property
     def latched(self) -> bool:
@@ -150,9 +171,19 @@ class SafetyMonitor:
         self.fault |= bits
         if self.latched:
             return
-        self.cause = bits
+        if bits or self.state != LifeState.DEGRADED:
+            self.cause = bits  # (a DEGRADED hold that ends keeps the sensor's cause)
         self.state = LifeState.FAULT if (to_fault or bits & _FAULT_STATE_BITS) else LifeState.SAFE
         self.cycle_entered = cycle
+
+    def degrade(self, bits: int, cycle: int) -> None:
+        """RUNNING/STOPPING → DEGRADED (keep balancing, stop, warn); recorded in ``fault``."""
+        self.fault |= bits | FAULT_RIDER_WARNING
+        if self.torque_allowed and self.state != LifeState.DEGRADED:
+            self.state = LifeState.DEGRADED
+            self.cause = bits
+            self.cycle_entered = cycle
+            self.standstill_s = 0.0
 
     def request_stop(self, cycle: int) -> None:
         """An orderly stop (SIGTERM/SIGINT, end of run): SAFE without a fault bit."""
@@ -161,22 +192,26 @@ class SafetyMonitor:
     def update(
         self,
         cycle: int,
-        imu_age_cycles: int,
-        encoder_age_cycles: int,
+        imu_age_s: float,
+        encoder_age_s: float,
         imu_errors_total: int,
         drive_faults: int,
         meas: Measurements,
         pitch_rad: float,
         rider_ok: bool,
         cmd: Commands,
+        speed_m_s: float = 0.0,
+        rider_disabled: bool = False,
     ) -> LifeState:
         """Run the fault table for one cycle and return the state to act on.
 
-        ``imu_age_cycles`` / ``encoder_age_cycles``: cycles since the newest complete IMU sample /
-        encoder estimates of both axes (0 = new this cycle). ``imu_errors_total``: the IMU
-        reader's running count of rejected frames. ``drive_faults``: FAULT_DRIVE_ERROR and/or
-        FAULT_HEARTBEAT_LOST as the drive clients report them. ``pitch_rad``: the estimator's
-        pitch. ``rider_ok``: the rider command is fresh and valid; ``cmd`` is that command.
+        ``imu_age_s`` / ``encoder_age_s``: time since the newest valid IMU sample / encoder
+        estimates of both axes (0 = new this cycle). ``imu_errors_total``: the IMU reader's
+        running count of sensor errors (CRC, DLC, status, range; timing anomalies are not
+        errors). ``drive_faults``: FAULT_DRIVE_ERROR and/or FAULT_HEARTBEAT_LOST as the drive
+        clients report them. ``pitch_rad``, ``speed_m_s``: the estimates. ``rider_ok``: the
+        rider command is fresh and valid; ``cmd`` is that command; ``rider_disabled``: a valid
+        command with ENABLE = 0 (the rider's disable).
         """
         if self.state == LifeState.INIT or self.latched:
             return self.state
@@ -197,13 +232,11 @@ class SafetyMonitor:
             if drive_faults:
                 self.trip(drive_faults, cycle, to_fault=True)
             return self.state
+        imu_lost = imu_age_s > config.imu_ride_through_s
+        enc_lost = encoder_age_s > config.encoder_ride_through_s
         bits = drive_faults
-        if level > config.imu_error_budget:
-            bits |= FAULT_IMU_ERRORS
-        if imu_age_cycles >= config.sensor_timeout_cycles:
-            bits |= FAULT_IMU_TIMEOUT
-        if encoder_age_cycles >= config.sensor_timeout_cycles:
-            bits |= FAULT_ENCODER_TIMEOUT
+        if imu_lost and enc_lost:
+            bits |= FAULT_IMU_TIMEOUT | FAULT_ENCODER_TIMEOUT  # nothing left to balance on
         if not meas.all_finite() or not math.isfinite(pitch_rad):
             bits |= FAULT_NONFINITE_INPUT
         elif abs(pitch_rad) > config.fall_limit_rad:
@@ -211,12 +244,47 @@ class SafetyMonitor:
         if bits:
             self.trip(bits, cycle)
             return self.state
+        degrade = FAULT_NONE
+        if imu_lost:
+            degrade |= FAULT_IMU_TIMEOUT
+        if enc_lost:
+            degrade |= FAULT_ENCODER_TIMEOUT
+        if level > config.imu_error_budget:
+            degrade |= FAULT_IMU_ERRORS
+        if degrade:
+            self.degrade(degrade, cycle)
+        if self.state == LifeState.DEGRADED:
+            self._stop_and_hold(cycle, speed_m_s, rider_disabled)
+            return self.state
         self._rider(cycle, rider_ok, cmd)
         return self.state
 
     def output_fault(self, cycle: int) -> None:
         """The control step produced a non-finite torque: FAULT."""
         self.trip(FAULT_NONFINITE_OUTPUT, cycle, to_fault=True)
+
+    def _ramp_to_zero(self) -> None:
+        out = self.cmd_out
+        speed = out.speed_cmd_m_s
+        step = self._ramp_step_m_s
+        if speed > step:
+            out.speed_cmd_m_s = speed - step
+        elif speed < -step:
+            out.speed_cmd_m_s = speed + step
+        else:
+            out.speed_cmd_m_s = 0.0
+
+    def _stop_and_hold(self, cycle: int, speed_m_s: float, rider_disabled: bool) -> None:
+        """DEGRADED: ramp to 0, then hold upright until the rider disables or the hold ends."""
+        self._ramp_to_zero()
+        still = (self.cmd_out.speed_cmd_m_s == 0.0
+                 and abs(speed_m_s) < self.config.standstill_speed_m_s)
+        if not still:
+            self.standstill_s = 0.0
+            return
+        self.standstill_s += self.period_s
+        if rider_disabled or self.standstill_s >= self.config.degraded_hold_s:
+            self.trip(FAULT_NONE, cycle)  # SAFE at standstill; the cause stays the sensor's
 
     def _rider(self, cycle: int, rider_ok: bool, cmd: Commands) -> None:
         out = self.cmd_out
@@ -232,11 +300,4 @@ class SafetyMonitor:
             self.cycle_entered = cycle
             self.fault |= FAULT_RIDER_LOST
         # Controlled stop: ramp the speed command to 0, hold the last yaw reference.
-        speed = out.speed_cmd_m_s
-        step = self._ramp_step_m_s
-        if speed > step:
-            out.speed_cmd_m_s = speed - step
-        elif speed < -step:
-            out.speed_cmd_m_s = speed + step
-        else:
-            out.speed_cmd_m_s = 0.0
+        self._ramp_to_zero()

@@ -22,6 +22,12 @@ FAULT_DRIVE_ERROR = 1 << 6
 FAULT_HEARTBEAT_LOST = 1 << 7
 FAULT_RIDER_LOST = 1 << 8  # rider command lost/stale/corrupt: controlled stop, keep balancing
 FAULT_SATURATED = 1 << 9  # torque was clipped this cycle (informational)
+# Status bits (informational, never a reason for torque off by themselves).
+FAULT_RIDER_WARNING = 1 << 10  # DEGRADED: slowing to a stop, a handlebar display warns the rider
+FAULT_PREDICTED = 1 << 11  # this cycle ran on a prediction (a sample missing, late or rejected)
+FAULT_TIMING = 1 << 12  # a timing anomaly (late, skewed, duplicated, counter seen) this cycle
+FAULT_IMPLAUSIBLE = 1 << 13  # an implausible measurement was dropped this cycle
+FAULT_RX_ERROR = 1 << 14  # the bus interface raised on receive (counted, the loop goes on)
 
 
 # The slots of Measurements, by name (a compiled build's classes have no __slots__ attribute).

@@ -4,50 +4,44 @@ API:
     bench_plant(sim_s=1.0, rate_hz=500.0, substeps=4, repeats=7, with_sensors=True)
         -> dict[str, float | int]
 
-One run simulates `sim_s` of the Table I vehicle (+20 kg) tracking a gentle torque pattern at
-`rate_hz` with `substeps` RK4 sub-steps per period; with_sensors also runs both drive models
-(current loop, encoder PLL) and the IMU every period, i.e. the whole emulator physics. Reports
+One run simulates `sim_s` of fig3's vehicle (Table I, +20 kg; its disturbance left out) under a
+stabilising PD torque at `rate_hz` with `substeps` RK4 sub-steps per period; with_sensors runs
+the one Plant (plant_emulator/plant.py: both drive models with current loop and encoder PLL, the
+IMU, the vehicle) every period, i.e. the whole emulator physics. Reports
 the median and the 10/90 % percentiles of the wall time over `repeats` runs measured in the same
 process, and the median ratio wall/simulated time (< 1 = faster than real time).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import statistics
 import time
 
-from plant_emulator.drive import DriveModel
-from plant_emulator.dynamics import Vehicle
-from plant_emulator.imu import ImuModel, ImuParams
-from plant_emulator.params import VehicleParams
+from plant_emulator.dynamics import PITCH_RAD, PITCH_RATE_RAD_S
+from plant_emulator.plant import Plant
+from plant_emulator.scenario import Disturbance, load_scenario
 
 
 def _one_run(sim_s: float, rate_hz: float, substeps: int, with_sensors: bool) -> float:
-    params = VehicleParams().with_load(20.0)
-    veh = Vehicle(params)
-    veh.set_state(pitch_rad=math.radians(-3.8))
-    drives = (DriveModel(), DriveModel())
-    imu = ImuModel(ImuParams(gyro_noise_rad_s=1e-3, accel_noise_m_s2=1e-2), seed=1)
-    for drive in drives:
-        drive.reset_encoder(0.0)
-    dt = 1.0 / rate_hz
+    scenario = dataclasses.replace(load_scenario("fig3"), control_rate_hz=rate_hz,
+                                   disturbance=Disturbance())
+    plant = Plant(scenario)
+    plant.substeps = substeps
+    plant.release()
+    veh = plant.vehicle
+    dt = plant.dt_s
     n = round(sim_s * rate_hz)
     state = veh.state
     t0 = time.perf_counter()
     for _ in range(n):
         # A stabilising PD torque keeps the run representative (near upright, moving).
-        c = 600.0 * state[2] + 120.0 * state[3]
+        c = 600.0 * state[PITCH_RAD] + 120.0 * state[PITCH_RATE_RAD_S]
         if with_sensors:
-            drives[0].command(0.5 * c)
-            drives[1].command(0.5 * c)
-            tl = drives[0].update(dt)
-            tr = drives[1].update(dt)
-            veh.step(tl, tr, dt, substeps)
-            rel_l, rel_r = veh.wheel_rel_angles_rad()
-            drives[0].measure(rel_l, dt)
-            drives[1].measure(rel_r, dt)
-            imu.sample(veh)
+            plant.imu.sample(veh)
+            plant.command_wheel_torques_nm(0.5 * c, 0.5 * c)
+            plant.advance()
         else:
             veh.step(0.5 * c, 0.5 * c, dt, substeps)
     return time.perf_counter() - t0

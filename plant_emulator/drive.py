@@ -19,6 +19,8 @@ API:
         fills count, pos_estimate_turns, vel_estimate_turns_s (motor side, as ODrive reports:
         direction · gear · (φ − θ_p)/2π, quantised to counts_per_rev, PLL-estimated velocity)
     DriveModel.torque_estimate_nm, DriveModel.iq_measured_a  (motor side, for Get_Torques/Get_Iq)
+    wheel_to_motor_torque_nm(), motor_to_wheel_torque_nm(), motor_turns_to_wheel_rad()
+        the adapter's conversions (direction and gear), pure functions
 
 Current loop: first-order lag i̇ = (i_cmd − i)/τ, integrated exactly; i_cmd = motor torque / K_t
 clamped to ±current_limit (so the torque limit is current_limit × K_t, 50 N·m by default). As
@@ -36,6 +38,23 @@ import math
 from dataclasses import dataclass
 
 TWO_PI = 2.0 * math.pi
+
+
+def wheel_to_motor_torque_nm(wheel_nm: float, direction: int, gear_ratio: float) -> float:
+    """The motor torque setpoint (ODrive Input_Torque) for a wheel torque: the controller
+    adapter's conversion, wheel torque = direction · gear · motor torque (docs/conventions.md)."""
+    return wheel_nm * (1.0 / (direction * gear_ratio))
+
+
+def motor_to_wheel_torque_nm(motor_nm: float, direction: int, gear_ratio: float) -> float:
+    """The wheel torque [N·m, wheel-forward positive] of a motor torque."""
+    return motor_nm * (direction * gear_ratio)
+
+
+def motor_turns_to_wheel_rad(turns: float, direction: int, gear_ratio: float) -> float:
+    """A wheel angle (rate) relative to the chassis [rad, rad/s] from an encoder reading in
+    motor turns (turns/s), as ODrive reports it: 2π · turns / (direction · gear)."""
+    return turns * (TWO_PI / (direction * gear_ratio))
 
 
 @dataclass

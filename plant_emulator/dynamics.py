@@ -37,6 +37,7 @@ ground: pitch is held there and its rate set to zero (inelastic stop), so a fall
 from __future__ import annotations
 
 import math
+from typing import Final
 
 from plant_emulator.params import MassProperties, VehicleParams
 
@@ -50,6 +51,15 @@ STATE_NAMES: tuple[str, ...] = (
     "wheel_left_rad",
     "wheel_right_rad",
 )
+# Named indices of Vehicle.state (tests/test_plant.py checks them against STATE_NAMES).
+X_M: Final = 0
+V_M_S: Final = 1
+PITCH_RAD: Final = 2
+PITCH_RATE_RAD_S: Final = 3
+YAW_RAD: Final = 4
+YAW_RATE_RAD_S: Final = 5
+WHEEL_LEFT_RAD: Final = 6
+WHEEL_RIGHT_RAD: Final = 7
 
 
 class Vehicle:

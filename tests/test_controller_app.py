@@ -4,6 +4,7 @@ state on the bus, the controlled stop, and no allocation of ours per cycle (trac
 from __future__ import annotations
 
 import tracemalloc
+from typing import Any
 
 import can
 import pytest
@@ -12,7 +13,13 @@ from etwrv_can.codec import Codec
 from etwrv_can.odrive import AxisState, Cmd
 from firmware_py.app import AppConfig, ControllerApp
 from firmware_py.safety import LifeState
-from firmware_py.signals import FAULT_IMU_TIMEOUT, FAULT_RIDER_LOST
+from firmware_py.signals import (
+    FAULT_ENCODER_TIMEOUT,
+    FAULT_IMU_TIMEOUT,
+    FAULT_PREDICTED,
+    FAULT_RIDER_LOST,
+    FAULT_RIDER_WARNING,
+)
 from plant_emulator.drive import DriveModel
 from plant_emulator.imu import ImuModel
 from plant_emulator.imu_tx import ImuTx
@@ -50,6 +57,7 @@ class Rig:
         self.imu.accel_z_m_s2 = 9.80665
         self.k = 0
         self.imu_on = True
+        self.enc_on = True
         self.rider_on = True
 
     def cycle(self) -> None:
@@ -59,8 +67,9 @@ class Rig:
         if k % 50 == 0:
             for axis in self.axes:
                 axis.publish_heartbeat()
-        for axis in self.axes:
-            axis.publish_estimates()
+        if self.enc_on:
+            for axis in self.axes:
+                axis.publish_estimates()
         if self.imu_on:
             self.to_ctrl.extend(self.imu_tx.encode(self.imu))
         if self.rider_on and k % 10 == 0:
@@ -96,25 +105,63 @@ def test_bring_up_reaches_running_and_sends_torque_every_cycle() -> None:
     assert {m.arbitration_id for m in rig.from_ctrl} >= torque_ids
 
 
-def test_lost_imu_gives_safe_torque_zero_idle_and_status_on_the_bus() -> None:
+def status_values(sent: list[tuple[int, bytes]]) -> Any:
+    status = Codec().frame("CTRL_STATUS")
+    status.decode([d for aid, d in sent if aid == 0x300][-1])
+    return status.values
+
+
+def torque_ids() -> set[int]:
+    return {n << 5 | Cmd.SET_INPUT_TORQUE for n in (0, 1)}
+
+
+def test_imu_gap_is_ridden_through_then_degraded_never_torque_off() -> None:
     rig = running_rig()
+    app = rig.app
+    ride_cycles = round(app.config.safety.imu_ride_through_s / DT)
     rig.imu_on = False
+    for _ in range(ride_cycles):
+        rig.cycle()
+        assert app.safety.state == LifeState.RUNNING  # on the prediction
+        assert {m.arbitration_id for m in rig.from_ctrl} >= torque_ids()
+    assert app.predicted_cycles == ride_cycles
     sent: list[tuple[int, bytes]] = []
-    for _ in range(5):
+    for _ in range(10):
         rig.cycle()
         sent += [(m.arbitration_id, bytes(m.data)) for m in rig.from_ctrl]
-        if rig.app.safety.latched:
-            break
+        assert {m.arbitration_id for m in rig.from_ctrl} >= torque_ids()  # still balancing
+    assert app.safety.state == LifeState.DEGRADED and app.safety.cause == FAULT_IMU_TIMEOUT
+    values = status_values(sent)
+    assert values.STATE == LifeState.DEGRADED
+    assert values.FAULT_CODE & FAULT_IMU_TIMEOUT and values.FAULT_CODE & FAULT_RIDER_WARNING
+    assert values.FAULT_CODE & FAULT_PREDICTED
+    rig.imu_on = True  # the IMU returns: used again, the ride still ends (latched DEGRADED)
+    rig.run(20)
+    assert app.safety.state == LifeState.DEGRADED
+    assert app.safety.cmd_out.speed_cmd_m_s == 0.0
+
+
+def test_both_sensors_lost_beyond_their_interval_is_safe_torque_zero_idle() -> None:
+    rig = running_rig()
+    rig.imu_on = False
+    rig.enc_on = False
+    sent: list[tuple[int, bytes]] = []
     app = rig.app
-    assert app.safety.state == LifeState.SAFE and app.safety.cause & FAULT_IMU_TIMEOUT
-    assert app.latched_cycle - app.last_sample_cycle == 3
+    for _ in range(200):
+        rig.cycle()
+        sent += [(m.arbitration_id, bytes(m.data)) for m in rig.from_ctrl]
+        if app.safety.latched:
+            break
+        assert app.safety.state == LifeState.RUNNING
+    ride_cycles = round(app.config.safety.imu_ride_through_s / DT)
+    assert app.safety.state == LifeState.SAFE
+    assert app.safety.cause == FAULT_IMU_TIMEOUT | FAULT_ENCODER_TIMEOUT
+    assert app.latched_cycle - app.last_sample_cycle == ride_cycles + 1
     db_ids = [aid for aid, _ in sent]
     for n in (0, 1):
         assert n << 5 | Cmd.SET_AXIS_STATE in db_ids  # IDLE requested
-    status = Codec().frame("CTRL_STATUS")
-    status.decode([d for aid, d in sent if aid == 0x300][-1])  # sent at once on entering SAFE
-    assert status.values.STATE == LifeState.SAFE
-    assert status.values.FAULT_CODE & FAULT_IMU_TIMEOUT
+    values = status_values(sent)  # sent at once on entering SAFE
+    assert values.STATE == LifeState.SAFE and values.FAULT_CODE & FAULT_IMU_TIMEOUT
     rig.run(60)  # the axes confirm IDLE; no torque is sent any more
     assert all(a.state == AxisState.IDLE for a in rig.axes)
     assert not any(m.arbitration_id & 0x1F == Cmd.SET_INPUT_TORQUE for m in rig.from_ctrl)

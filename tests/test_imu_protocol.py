@@ -98,20 +98,32 @@ def test_frames_carry_shared_counter_and_crc() -> None:
     assert d3["AZ"] == pytest.approx(1.0, abs=0.0002)  # level at rest: +1 g
 
 
-def test_wrong_counter() -> None:
+def test_reordered_frames_are_assembled_by_counter_and_duplicates_ignored() -> None:
     p = Pair()
-    a = p.frames(sample())
-    b = p.frames(sample())
-    p.feed([a[0], b[1], b[2]])  # TX1 of sample k with TX2/TX3 of k+1
-    assert p.rx.bad_counter == 1 and p.rx.sample_seq == 0
-    p.feed([b[0]])  # the late TX1 of k+1 completes that sample (order within one is free)
-    assert p.rx.sample_seq == 1
-    c = p.frames(sample())
-    p.feed([c[0], c[0]])  # the same frame twice abandons the partly assembled sample
-    assert p.rx.bad_counter == 2
-    p.feed(c)
-    assert p.rx.sample_seq == 2
-    p.others("bad_counter")
+    a = p.frames(sample(gy=0.1))
+    b = p.frames(sample(gy=0.2))
+    p.feed([a[0], b[1], b[2], a[2], b[0], a[1]])  # two samples interleaved (jitter)
+    # b completes first and is the newest; a completes after it and is older: not used.
+    assert p.rx.sample_seq == 1 and p.meas.gyro_y_rad_s == pytest.approx(0.2, abs=1e-4)
+    assert p.rx.late == 1 and p.rx.errors_total == 0
+    c = p.frames(sample(gy=0.3))
+    p.feed([c[0], c[0], c[1], c[1], c[2], c[2]])  # every frame duplicated
+    assert p.rx.sample_seq == 2 and p.meas.gyro_y_rad_s == pytest.approx(0.3, abs=1e-4)
+    assert p.rx.duplicate == 2 and p.rx.repeated_counter == 1  # c[2] again after completion
+    assert p.rx.timing_total == 4 and p.rx.errors_total == 0
+    d = p.frames(sample())
+    e = p.frames(sample())
+    p.feed([d[0], e[0], e[1], e[2]])  # d never completes (TX2, TX3 lost)
+    assert p.rx.sample_seq == 3  # e is the newest and complete
+    p.others()
+
+
+def test_abandoned_partial_sample_is_a_timing_anomaly() -> None:
+    p = Pair()
+    f = [p.frames(sample()) for _ in range(5)]  # counters 0..4: slots 0,1,2,3,0
+    p.feed([f[0][0]])  # a partial sample in slot 0 ...
+    p.feed([f[4][0], f[4][1], f[4][2]])  # ... pushed out by counter 4 (same slot)
+    assert p.rx.abandoned == 1 and p.rx.sample_seq == 1 and p.rx.errors_total == 0
 
 
 def test_bad_crc() -> None:
@@ -124,19 +136,33 @@ def test_bad_crc() -> None:
     p.others("bad_crc")
 
 
-def test_stale_skewed_and_frozen() -> None:
+def test_skewed_sample_is_used_and_frozen_counter_is_not() -> None:
     p = Pair()
-    f = p.frames(sample())
+    f = p.frames(sample(gy=0.1))
     p.feed(f[:2])
-    p.t += 0.01  # TX3 arrives 10 ms after TX1
+    p.t += 0.003  # TX3 arrives 3 ms after TX1 (jitter): late, but one sample
     p.feed(f[2:])
-    assert p.rx.stale == 1 and p.rx.sample_seq == 0
+    assert p.rx.skewed == 1 and p.rx.sample_seq == 1 and p.rx.errors_total == 0
     g = p.frames(sample())
     p.feed(g)
-    assert p.rx.sample_seq == 1
-    p.feed(g)  # the same sample (MSG_CNT) again: frozen sensor
-    assert p.rx.stale == 2 and p.rx.sample_seq == 1
-    p.others("stale")
+    assert p.rx.sample_seq == 2
+    for _ in range(25):  # the same MSG_CNT again and again (a frozen sensor, 50 ms)
+        p.t += 0.002
+        p.feed(g)
+    assert p.rx.repeated_counter == 75 and p.rx.sample_seq == 2 and p.rx.errors_total == 0
+    p.feed(p.frames(sample()))  # the sensor recovers
+    assert p.rx.sample_seq == 3
+    p.others()
+
+
+def test_counter_after_a_long_gap_is_new_whatever_its_value() -> None:
+    p = Pair()
+    p.feed(p.frames(sample()))  # counter 0
+    for _ in range(10):
+        p.frames(sample())  # counters 1..10 lost (a 20 ms gap)
+    p.t += 0.02
+    p.feed(p.frames(sample()))  # counter 11: 11 "ahead" of 0 reads as behind mod 16
+    assert p.rx.sample_seq == 2 and p.rx.late == 0
 
 
 def test_wrong_dlc() -> None:
@@ -145,7 +171,7 @@ def test_wrong_dlc() -> None:
     f[0] = can.Message(arbitration_id=0x174, data=bytes(f[0].data[:7]), is_extended_id=False)
     p.feed(f)
     assert p.rx.bad_dlc == 1 and p.rx.sample_seq == 0
-    p.others("bad_dlc", "bad_counter")
+    p.others("bad_dlc")
 
 
 def test_out_of_range_raw_value() -> None:
@@ -168,7 +194,7 @@ def test_bad_status_and_nan_input() -> None:
     p.tx.rate_status = 0
     p.feed(p.frames(sample(gx=math.nan)))  # the sender flags NaN as FAULT
     assert p.rx.bad_status == 4 and p.rx.sample_seq == 0
-    p.others("bad_status", "bad_counter")
+    p.others("bad_status")
 
 
 def test_missed_samples_counted_not_rejected() -> None:

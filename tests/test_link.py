@@ -103,7 +103,7 @@ def test_filters_per_side() -> None:
 def test_controller_filters_list_every_cycle_frame_first() -> None:
     ids = [f["can_id"] for f in link.controller_filters([0, 1])]
     assert ids[:5] == [*link.IMU_IDS, 0x009, 0x029]  # python-can tries them in order
-    assert len(ids) == len(set(ids)) == 3 + 2 * len(link.DRIVE_TO_HOST) + 1
+    assert len(ids) == len(set(ids)) == 3 + 2 * len(link.DRIVE_TO_HOST) + 2  # + SIM_SYNC
 
 
 def test_link_ids_match_dbc() -> None:
@@ -112,6 +112,7 @@ def test_link_ids_match_dbc() -> None:
     assert CODEC.layouts["RIDER_CMD"].frame_id == link.RIDER_CMD_ID
     assert CODEC.layouts["CTRL_STATUS"].frame_id == link.CTRL_STATUS_ID
     assert CODEC.layouts["PLANT_TRUTH"].frame_id == link.PLANT_TRUTH_ID
+    assert CODEC.layouts["SIM_SYNC"].frame_id == link.SIM_SYNC_ID
 
 
 def _table(msg: str, sig: str) -> dict[int, str]:

@@ -5,31 +5,25 @@ from __future__ import annotations
 import math
 import tracemalloc
 
-from plant_emulator.drive import DriveModel
-from plant_emulator.dynamics import Vehicle
-from plant_emulator.imu import ImuModel, ImuParams
-from plant_emulator.params import VehicleParams
+from plant_emulator.dynamics import PITCH_RAD, PITCH_RATE_RAD_S
+from plant_emulator.plant import Plant
+from plant_emulator.scenario import load_scenario
 
 
 def test_plant_cycle_does_not_grow_memory() -> None:
-    veh = Vehicle(VehicleParams().with_load(20.0))
-    veh.set_state(pitch_rad=math.radians(-3.8))
-    drives = (DriveModel(), DriveModel())
-    for d in drives:
-        d.reset_encoder(0.0)
-    imu = ImuModel(ImuParams(gyro_noise_rad_s=1e-3, accel_noise_m_s2=1e-2), seed=2)
-    dt = 0.002
-    state = veh.state
+    """The one Plant's period (the emulator's and the in-process runner's): IMU, drives,
+    disturbances, vehicle, encoders and the trace row."""
+    plant = Plant(load_scenario("fig3"))
+    plant.release()
+    state = plant.vehicle.state
+    row = [0.0] * 16
 
     def cycle() -> None:
-        c = 600.0 * state[2] + 120.0 * state[3]
-        drives[0].command(0.5 * c)
-        drives[1].command(0.5 * c)
-        veh.step(drives[0].update(dt), drives[1].update(dt), dt, 4)
-        rel_l, rel_r = veh.wheel_rel_angles_rad()
-        drives[0].measure(rel_l, dt)
-        drives[1].measure(rel_r, dt)
-        imu.sample(veh)
+        plant.imu.sample(plant.vehicle)
+        c = 600.0 * state[PITCH_RAD] + 120.0 * state[PITCH_RATE_RAD_S]
+        plant.command_wheel_torques_nm(0.5 * c, 0.5 * c)
+        plant.advance()
+        plant.fill_truth(row)
 
     for _ in range(200):
         cycle()
@@ -42,4 +36,5 @@ def test_plant_cycle_does_not_grow_memory() -> None:
     finally:
         tracemalloc.stop()
     assert after - before < 2048  # bytes kept after 2000 cycles (allocator noise only)
-    assert abs(state[2]) < 0.1  # the run stayed representative (balanced near upright)
+    assert abs(state[PITCH_RAD]) < 0.1  # the run stayed representative (balanced near upright)
+    assert math.isfinite(row[0]) and row[0] > 4.0  # it ran past the release (t_s in the row)

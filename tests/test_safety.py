@@ -21,6 +21,7 @@ from firmware_py.signals import (
     FAULT_NONFINITE_INPUT,
     FAULT_NONFINITE_OUTPUT,
     FAULT_RIDER_LOST,
+    FAULT_RIDER_WARNING,
     MEASUREMENT_FIELDS,
     Commands,
     Measurements,
@@ -42,8 +43,8 @@ def healthy(mon: SafetyMonitor, cycle: int, **over: object) -> LifeState:
     cmd = over.pop("cmd", None) or Commands()
     args: dict[str, object] = {
         "cycle": cycle,
-        "imu_age_cycles": 0,
-        "encoder_age_cycles": 0,
+        "imu_age_s": 0.0,
+        "encoder_age_s": 0.0,
         "imu_errors_total": 0,
         "drive_faults": 0,
         "meas": Measurements(),
@@ -62,7 +63,7 @@ def test_life_cycle_init_arming_running() -> None:
     mon.begin_arming(1.0, 0)
     assert mon.state == LifeState.ARMING and not mon.torque_allowed
     # On the stand the sensors are not checked yet (the vehicle is held).
-    assert healthy(mon, 1, imu_age_cycles=100, pitch_rad=1.0) == LifeState.ARMING
+    assert healthy(mon, 1, imu_age_s=100.0, pitch_rad=1.0) == LifeState.ARMING
     mon.armed(2)
     assert mon.state == LifeState.RUNNING and mon.torque_allowed
 
@@ -83,17 +84,18 @@ def test_drive_error_while_arming_is_a_fault() -> None:
     assert mon.cause == FAULT_DRIVE_ERROR
 
 
+BOTH = {"imu_age_s": 0.21, "encoder_age_s": 0.21}
+
+
 @pytest.mark.parametrize(
     ("over", "bit", "state"),
     [
-        ({"imu_age_cycles": 3}, FAULT_IMU_TIMEOUT, LifeState.SAFE),
-        ({"encoder_age_cycles": 3}, FAULT_ENCODER_TIMEOUT, LifeState.SAFE),
+        (BOTH, FAULT_IMU_TIMEOUT | FAULT_ENCODER_TIMEOUT, LifeState.SAFE),
         ({"pitch_rad": math.radians(30.5)}, FAULT_FALL, LifeState.SAFE),
         ({"pitch_rad": -math.radians(30.5)}, FAULT_FALL, LifeState.SAFE),
         ({"pitch_rad": math.nan}, FAULT_NONFINITE_INPUT, LifeState.SAFE),
         ({"drive_faults": FAULT_DRIVE_ERROR}, FAULT_DRIVE_ERROR, LifeState.FAULT),
         ({"drive_faults": FAULT_HEARTBEAT_LOST}, FAULT_HEARTBEAT_LOST, LifeState.FAULT),
-        ({"imu_errors_total": 6}, FAULT_IMU_ERRORS, LifeState.FAULT),
     ],
 )
 def test_each_torque_off_row(over: dict[str, object], bit: int, state: LifeState) -> None:
@@ -107,11 +109,74 @@ def test_each_torque_off_row(over: dict[str, object], bit: int, state: LifeState
     assert healthy(mon, 11) == state
 
 
-def test_sensor_timeout_bound_is_three_cycles_by_default() -> None:
+@pytest.mark.parametrize(
+    ("over", "bit"),
+    [
+        ({"imu_age_s": 0.201}, FAULT_IMU_TIMEOUT),
+        ({"encoder_age_s": 0.201}, FAULT_ENCODER_TIMEOUT),
+        ({"imu_errors_total": 21}, FAULT_IMU_ERRORS),
+    ],
+)
+def test_each_degraded_row_keeps_torque_and_warns(over: dict[str, object], bit: int) -> None:
     mon = running_monitor()
-    assert healthy(mon, 2, imu_age_cycles=1) == LifeState.RUNNING
-    assert healthy(mon, 3, imu_age_cycles=2) == LifeState.RUNNING
-    assert healthy(mon, 4, imu_age_cycles=3) == LifeState.SAFE
+    cmd = Commands()
+    cmd.speed_cmd_m_s = 0.8
+    healthy(mon, 2, cmd=cmd)
+    assert healthy(mon, 3, cmd=cmd, **over) == LifeState.DEGRADED
+    assert mon.cause == bit and mon.fault & FAULT_RIDER_WARNING
+    assert mon.torque_allowed and not mon.latched
+    # Latched DEGRADED: healthy sensors again do not resume the ride; the speed ramps to 0.
+    speeds = [mon.cmd_out.speed_cmd_m_s]
+    for cycle in range(4, 1000):
+        assert healthy(mon, cycle, cmd=cmd, speed_m_s=0.5) == LifeState.DEGRADED
+        speeds.append(mon.cmd_out.speed_cmd_m_s)
+    assert all(b <= a for a, b in itertools.pairwise(speeds)) and speeds[-1] == 0.0
+    assert speeds[0] == pytest.approx(0.8 - 0.5 * PERIOD_S)
+
+
+def test_ride_through_intervals_come_from_the_config() -> None:
+    mon = running_monitor()
+    # Up to the interval: RUNNING on the prediction, for either sensor and for both at once.
+    for age in (0.002, 0.1, 0.2):
+        assert healthy(mon, 2, imu_age_s=age, encoder_age_s=age) == LifeState.RUNNING
+    mon = running_monitor(SafetyConfig(imu_ride_through_s=0.05))
+    assert healthy(mon, 2, imu_age_s=0.05) == LifeState.RUNNING
+    assert healthy(mon, 3, imu_age_s=0.051) == LifeState.DEGRADED
+
+
+def test_degraded_holds_upright_at_standstill_then_safe_after_the_hold() -> None:
+    config = SafetyConfig(degraded_hold_s=1.0)
+    mon = running_monitor(config)
+    healthy(mon, 2, imu_age_s=0.3)
+    assert mon.state == LifeState.DEGRADED
+    cycle = 3
+    for _ in range(100):  # still moving: no hold yet
+        assert healthy(mon, cycle, imu_age_s=0.3, speed_m_s=0.3) == LifeState.DEGRADED
+        cycle += 1
+    hold_cycles = round(1.0 / PERIOD_S)
+    for _ in range(hold_cycles - 1):
+        assert healthy(mon, cycle, imu_age_s=0.3, speed_m_s=0.01) == LifeState.DEGRADED
+        cycle += 1
+    assert healthy(mon, cycle, imu_age_s=0.3, speed_m_s=0.01) == LifeState.SAFE
+    assert mon.cause == FAULT_IMU_TIMEOUT  # the cause stays the sensor's
+
+
+def test_degraded_rider_disable_at_standstill_is_safe_but_not_while_moving() -> None:
+    mon = running_monitor()
+    healthy(mon, 2, encoder_age_s=0.3)
+    assert healthy(mon, 3, encoder_age_s=0.3, speed_m_s=0.5,
+                   rider_disabled=True) == LifeState.DEGRADED
+    assert healthy(mon, 4, encoder_age_s=0.3, speed_m_s=0.0,
+                   rider_disabled=True) == LifeState.SAFE
+    assert mon.cause == FAULT_ENCODER_TIMEOUT
+
+
+def test_degraded_then_the_other_sensor_lost_is_safe() -> None:
+    mon = running_monitor()
+    assert healthy(mon, 2, imu_age_s=0.5) == LifeState.DEGRADED
+    assert healthy(mon, 3, imu_age_s=0.5, encoder_age_s=0.1) == LifeState.DEGRADED
+    assert healthy(mon, 4, imu_age_s=0.5, encoder_age_s=0.25) == LifeState.SAFE
+    assert mon.cause == FAULT_IMU_TIMEOUT | FAULT_ENCODER_TIMEOUT
 
 
 def test_nonfinite_measurement_slot_is_caught() -> None:
@@ -123,16 +188,20 @@ def test_nonfinite_measurement_slot_is_caught() -> None:
         assert mon.cause == FAULT_NONFINITE_INPUT
 
 
-def test_imu_error_budget_tolerates_sporadic_errors_and_trips_on_a_burst() -> None:
+def test_imu_error_budget_tolerates_sporadic_errors_and_a_10_frame_burst() -> None:
     mon = running_monitor()
     total = 0
     for cycle in range(2, 2000):
         if cycle % 20 == 0:  # one error every 20 cycles: 5 % of frames, leaked away
             total += 1
         assert healthy(mon, cycle, imu_errors_total=total) == LifeState.RUNNING
-    for k in range(6):
-        state = healthy(mon, 3000 + k, imu_errors_total=total + k + 1)
-    assert state == LifeState.FAULT and mon.cause == FAULT_IMU_ERRORS
+    total += 10  # a 10-frame CRC burst
+    assert healthy(mon, 3000, imu_errors_total=total) == LifeState.RUNNING
+    for k in range(1, 1000):  # then a persistently corrupt IMU: DEGRADED, never torque off
+        state = healthy(mon, 3000 + k, imu_errors_total=total + 3 * k)
+        if state != LifeState.RUNNING:
+            break
+    assert state == LifeState.DEGRADED and mon.cause == FAULT_IMU_ERRORS and k <= 4
 
 
 def test_output_fault_and_stop_request() -> None:
@@ -177,8 +246,8 @@ def test_corrupt_rider_command_values_are_a_controlled_stop() -> None:
 
 
 def test_bad_config_names_the_field() -> None:
-    with pytest.raises(ValueError, match="sensor_timeout_cycles"):
-        SafetyConfig(sensor_timeout_cycles=0)
+    with pytest.raises(ValueError, match="imu_ride_through_s"):
+        SafetyConfig(imu_ride_through_s=0.0)
     with pytest.raises(ValueError, match="fall_limit_rad"):
         SafetyConfig(fall_limit_rad=math.nan)
     with pytest.raises(ValueError, match="period_s"):
@@ -200,14 +269,14 @@ def test_final_clamp_is_finite_and_within_limits(value: float, limit: float) -> 
 @settings(max_examples=200, deadline=None)
 @given(
     values=st.lists(floats, min_size=12, max_size=12),
-    ages=st.tuples(st.integers(0, 10), st.integers(0, 10)),
+    ages=st.tuples(st.floats(0.0, 1.0), st.floats(0.0, 1.0)),
     errors=st.integers(0, 50),
     drive=st.sampled_from([0, FAULT_DRIVE_ERROR, FAULT_HEARTBEAT_LOST]),
     rider_ok=st.booleans(),
 )
 def test_fuzzed_inputs_give_a_defined_state_and_finite_command(
     values: list[float],
-    ages: tuple[int, int],
+    ages: tuple[float, float],
     errors: int,
     drive: int,
     rider_ok: bool,
@@ -222,15 +291,18 @@ def test_fuzzed_inputs_give_a_defined_state_and_finite_command(
     assert state in LifeState
     assert math.isfinite(mon.cmd_out.speed_cmd_m_s) and math.isfinite(mon.cmd_out.yaw_ref_rad)
     finite = meas.all_finite()
+    cfg = mon.config
     must_trip = (
         not finite
         or not math.isfinite(values[0])
         or abs(values[0]) > math.radians(30.0)
-        or max(ages) >= 3
-        or errors > 5
+        or (ages[0] > cfg.imu_ride_through_s and ages[1] > cfg.encoder_ride_through_s)
         or drive != 0
     )
+    must_degrade = (ages[0] > cfg.imu_ride_through_s or ages[1] > cfg.encoder_ride_through_s
+                    or errors > cfg.imu_error_budget)
     assert mon.latched == must_trip
+    assert (state == LifeState.DEGRADED) == (must_degrade and not must_trip)
     # Torque a control step might produce from garbage is still clamped before encoding.
     for torque in values:
         out = saturate_torque_nm(torque, mon.config.torque_limit_nm)

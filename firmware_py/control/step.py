@@ -63,6 +63,11 @@ class ControlStep:
         return self.estimator.pitch_rad
 
     @property
+    def pitch_rate_rad_s(self) -> float:
+        """Estimated pitch rate."""
+        return self.estimator.pitch_rate_rad_s
+
+    @property
     def speed_m_s(self) -> float:
         """Estimated forward speed."""
         return self.estimator.speed_m_s

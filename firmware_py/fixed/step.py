@@ -106,6 +106,11 @@ class FixedControlStep:
         return self.estimator.pitch * _INV24
 
     @property
+    def pitch_rate_rad_s(self) -> float:
+        """Estimated pitch rate."""
+        return self.estimator.pitch_rate * _INV24
+
+    @property
     def speed_m_s(self) -> float:
         """Estimated forward speed."""
         return self.estimator.speed * _INV24

@@ -1,0 +1,211 @@
+"""Ride-through: a missing, late or rejected sample is replaced by a prediction, every cycle.
+
+Shared by both backends: the predictor works on the float ``Measurements`` slots before the
+control step reads them, so the float step and its Q-format twin (firmware_py/fixed/) see the
+same synthesized sample and stay twins; neither estimator changes. (A C port would run this
+part in fixed point too; here it is float, like the bus adapters.)
+
+The model is the nominal linearisation the reference feed-forward already uses (ControlConfig:
+B4 = 1/ref_torque_per_pitch_accel, A43 = −ref_torque_per_lean·B4, B2 = −κ·B4,
+A23 = k_a + A43·B2/B4), with C_θ the wheel-torque sum applied last cycle and a disturbance
+(d_ω, d_v: what the model misses, e.g. an unknown load or friction) learnt while both sensors
+are present::
+
+    ω⁻ = ω + dt·(A43·θ + B4·C_θ + d_ω);   θ⁻ = θ + dt·ω⁻;   v⁻ = v + dt·(A23·θ + B2·C_θ + d_v)
+
+* IMU missing, encoders present: a steady-state Kalman filter on the one measurement left, the
+  mean wheel rate relative to the chassis y = v/R − ω_p (pitch is observable from it and the
+  known torque), corrects (θ⁻, ω⁻, v⁻); the synthesized IMU sample makes the estimator land on
+  the corrected pitch: gyro_y = (θ̂ − θ)/dt, an accelerometer consistent with θ̂ (so the tilt
+  filter is not pulled), yaw rate from odometry.
+* encoders missing, IMU present: the wheel rates follow from v⁻ and the measured gyro (one wheel
+  present: the other from it and the last wheel-speed difference).
+* both missing: pure prediction (the interval of docs/safety.md bounds how long).
+
+Real-time safe after construction: ``fill``/``learn`` allocate nothing.
+"""
+
+from __future__ import annotations
+
+import math
+
+from firmware_py.control.config import ControlConfig
+from firmware_py.signals import Measurements
+
+G_STANDARD = 9.80665
+
+
+def nominal_model(c: ControlConfig) -> tuple[float, float, float, float]:
+    """(A43 [1/s²], B4 [1/(N·m·s²)], A23 [m/s² per rad], B2 [m/s² per N·m]) from the config."""
+    if c.ref_torque_per_pitch_accel_nm_s2_rad == 0.0:
+        raise ValueError("control.ref_torque_per_pitch_accel_nm_s2_rad: the predictor needs "
+                         "the nominal model (1/B4), got 0")
+    b4 = 1.0 / c.ref_torque_per_pitch_accel_nm_s2_rad
+    a43 = -c.ref_torque_per_lean_nm_rad * b4
+    b2 = -c.ref_flat_rate_gain_m_rad * b4
+    a23 = c.ref_accel_per_lean_m_s2_rad + a43 * b2 / b4
+    return a43, b4, a23, b2
+
+
+def wheel_rate_kalman_gain(a43: float, a23: float, radius_m: float, dt_s: float,
+                           accel_noise: float = 0.5, rate_noise_rad_s: float = 0.05,
+                           iterations: int = 4000) -> tuple[float, float, float]:
+    """Steady-state Kalman gain (θ, ω, v) for y = v/R − ω on the discrete nominal model.
+
+    Process noise: ``accel_noise`` (rad/s² on ω, m/s² on v, white over one period: the
+    model error); measurement noise ``rate_noise_rad_s`` (the drive's velocity estimate).
+    Riccati iteration at construction (not real-time).
+    """
+    f = ((1.0 + dt_s * dt_s * a43, dt_s, 0.0), (dt_s * a43, 1.0, 0.0), (dt_s * a23, 0.0, 1.0))
+    h = (0.0, -1.0, 1.0 / radius_m)
+    q = (1e-10, (accel_noise * dt_s) ** 2, (accel_noise * dt_s) ** 2)
+    r = rate_noise_rad_s ** 2
+    p = [[1e-4 if i == j else 0.0 for j in range(3)] for i in range(3)]
+    gain = (0.0, 0.0, 0.0)
+    for _ in range(iterations):
+        # Predict: P = F P Fᵀ + Q.
+        fp = [[sum(f[i][k] * p[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
+        p = [[sum(fp[i][k] * f[j][k] for k in range(3)) + (q[i] if i == j else 0.0)
+              for j in range(3)] for i in range(3)]
+        ph = [sum(p[i][k] * h[k] for k in range(3)) for i in range(3)]
+        s = sum(h[i] * ph[i] for i in range(3)) + r
+        gain = (ph[0] / s, ph[1] / s, ph[2] / s)
+        p = [[p[i][j] - gain[i] * ph[j] for j in range(3)] for i in range(3)]
+    return gain
+
+
+class SamplePredictor:
+    """Fills the slots of a missing sample with a prediction (see the module docstring)."""
+
+    def __init__(self, config: ControlConfig, period_s: float,
+                 disturbance_time_constant_s: float = 0.5) -> None:
+        self.cfg = config
+        self.a43, self.b4, self.a23, self.b2 = nominal_model(config)
+        self.radius_m = config.wheel_radius_m
+        self.gain = wheel_rate_kalman_gain(self.a43, self.a23, self.radius_m, period_s)
+        self.disturbance_time_constant_s = disturbance_time_constant_s
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the state and the learnt disturbance."""
+        self.pitch_rad = 0.0
+        self.pitch_rate_rad_s = 0.0
+        self.speed_m_s = 0.0
+        self.torque_nm = 0.0  # C_θ applied last cycle (sum of the wheel torques)
+        self.dist_pitch_rad_s2 = 0.0
+        self.dist_speed_m_s2 = 0.0
+        self._pred_rate = 0.0
+        self._pred_speed = 0.0
+        self._acc_w = 0.0
+        self._acc_v = 0.0
+        self._half_diff = 0.0  # (ω_L − ω_R)/2 of the last real encoder pair
+        self._gyro_x = 0.0
+        self._gyro_z = 0.0
+        self.started = False
+        self.last_real = False  # the previous cycle had both sensors
+
+    def start(self, pitch_rad: float, pitch_rate_rad_s: float, speed_m_s: float) -> None:
+        """Take the estimator's state as the starting point (at release)."""
+        self.pitch_rad = pitch_rad
+        self.pitch_rate_rad_s = pitch_rate_rad_s
+        self.speed_m_s = speed_m_s
+        self.started = True
+        self.last_real = False
+
+    def fill(self, m: Measurements, imu_new: bool, left_new: bool, right_new: bool,
+             dt_s: float) -> bool:
+        """Predict one period; write synthesized values into the missing slots of ``m``.
+
+        Returns True when anything was synthesized (the cycle runs on a prediction).
+        """
+        th = self.pitch_rad
+        u = self.torque_nm
+        acc_w = self.a43 * th + self.b4 * u + self.dist_pitch_rad_s2
+        acc_v = self.a23 * th + self.b2 * u + self.dist_speed_m_s2
+        w_pred = self.pitch_rate_rad_s + dt_s * acc_w
+        th_pred = th + dt_s * w_pred
+        v_pred = self.speed_m_s + dt_s * acc_v
+        self._pred_rate = w_pred
+        self._pred_speed = v_pred
+        self._acc_w = acc_w
+        self._acc_v = acc_v
+        enc_new = left_new and right_new
+        if imu_new:
+            self._gyro_x = m.gyro_x_rad_s
+            self._gyro_z = m.gyro_z_rad_s
+            if enc_new:
+                self._half_diff = 0.5 * (m.left_rel_rate_rad_s - m.right_rel_rate_rad_s)
+                return False
+        inv_r = 1.0 / self.radius_m
+        if not imu_new:
+            if enc_new:
+                # Steady-state Kalman correction on the mean relative wheel rate.
+                y = 0.5 * (m.left_rel_rate_rad_s + m.right_rel_rate_rad_s)
+                nu = y - (v_pred * inv_r - w_pred)
+                k = self.gain
+                th_pred += k[0] * nu
+                w_pred += k[1] * nu
+                v_pred += k[2] * nu
+                self._pred_rate = w_pred
+                self._pred_speed = v_pred
+            self._synth_imu(m, th_pred, (th_pred - th) / dt_s, acc_v, acc_w, enc_new)
+        rate = m.gyro_y_rad_s
+        if not enc_new:
+            mean = v_pred * inv_r - rate
+            hd = self._half_diff
+            if not left_new and not right_new:
+                left = mean + hd
+                right = mean - hd
+            elif left_new:
+                left = m.left_rel_rate_rad_s
+                right = left - 2.0 * hd
+            else:
+                right = m.right_rel_rate_rad_s
+                left = right + 2.0 * hd
+            if not left_new:
+                m.left_rel_rate_rad_s = left
+                m.left_rel_angle_rad += left * dt_s
+            if not right_new:
+                m.right_rel_rate_rad_s = right
+                m.right_rel_angle_rad += right * dt_s
+        return True
+
+    def _synth_imu(self, m: Measurements, pitch: float, rate: float, acc_v: float,
+                   acc_w: float, enc_new: bool) -> None:
+        c = self.cfg
+        s = math.sin(pitch)
+        co = math.cos(pitch)
+        h = c.imu_mount_z_m
+        xm = c.imu_mount_x_m
+        m.gyro_y_rad_s = rate
+        # Specific force of a chassis at this pitch (estimator's model, inverted): the tilt
+        # filter's accelerometer angle then equals the predicted pitch.
+        m.accel_x_m_s2 = acc_v * co + h * acc_w - xm * rate * rate - G_STANDARD * s
+        m.accel_z_m_s2 = acc_v * s - h * rate * rate - xm * acc_w + G_STANDARD * co
+        if enc_new:
+            yaw_odo = (self.radius_m * (m.left_rel_rate_rad_s - m.right_rel_rate_rad_s)
+                       / c.track_width_m)
+            m.gyro_x_rad_s = 0.0
+            m.gyro_z_rad_s = -yaw_odo / co
+        else:
+            m.gyro_x_rad_s = self._gyro_x
+            m.gyro_z_rad_s = self._gyro_z
+
+    def learn(self, torque_nm: float, pitch_rad: float, pitch_rate_rad_s: float,
+              speed_m_s: float, imu_real: bool, enc_real: bool, dt_s: float) -> None:
+        """After the step: take its estimate as the new state; with both sensors real, the
+        one-step residual of the model updates the disturbance (low-pass)."""
+        if imu_real and enc_real and self.last_real:
+            beta = dt_s / (self.disturbance_time_constant_s + dt_s)
+            self.dist_pitch_rad_s2 += beta * ((pitch_rate_rad_s - self._pred_rate) / dt_s)
+            self.dist_speed_m_s2 += beta * ((speed_m_s - self._pred_speed) / dt_s)
+        self.last_real = imu_real and enc_real
+        self.torque_nm = torque_nm
+        self.pitch_rad = pitch_rad  # the estimator landed on the prediction (same tilt state)
+        if imu_real:
+            self.pitch_rate_rad_s = pitch_rate_rad_s
+            self.speed_m_s = speed_m_s
+        else:
+            # Keep the filter's own rate and speed (the step's are angle-consistent copies).
+            self.pitch_rate_rad_s = self._pred_rate
+            self.speed_m_s = self._pred_speed
