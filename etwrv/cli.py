@@ -11,7 +11,7 @@ from etwrv import __version__
 
 # Each entry is a module in etwrv.commands exposing add_subparser(subparsers), which registers
 # its parser and sets `func` (a callable taking the parsed args and returning an exit code).
-COMMANDS: tuple[str, ...] = ("run", "compare", "linearize", "bench")
+COMMANDS: tuple[str, ...] = ("run", "compare", "linearize", "bench", "faults")
 
 
 def build_parser() -> argparse.ArgumentParser:

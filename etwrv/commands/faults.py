@@ -1,0 +1,149 @@
+"""`etwrv faults`: the fault campaign -> OUT/faults.md, OUT/faults.json, OUT/failed/*.png.
+
+Each case is a pure function of its spec (two processes on a bus of their own), so cases run in
+parallel: ``--jobs N`` worker processes on this machine (default: the number of cores), or
+``--dask ADDRESS`` on a Dask distributed scheduler (the optional ``cluster`` extra). One
+progress line per case on stderr; ``--json`` prints the list of case results (the keys of
+etwrv.faults.analyse.CASE_KEYS) as the last stdout line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterable
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from etwrv.faults.matrix import Case, MatrixError, load_matrix
+
+MODES = ("lockstep", "realtime")
+
+
+def add_subparser(subparsers: Any) -> None:
+    """Register `faults`."""
+    p = subparsers.add_parser("faults", help="run the fault campaign (docs/faults.md)")
+    p.add_argument("matrix", nargs="?", default=None, type=Path,
+                   help="campaign TOML (default: the shipped etwrv/faults/default.toml)")
+    p.add_argument("--mode", choices=MODES, default="lockstep")
+    p.add_argument("--quick", action="store_true", help="only the cases marked quick")
+    p.add_argument("--case", action="append", default=[], metavar="NAME",
+                   help="only these cases (repeatable; a prefix selects several)")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                   help="cases run in parallel (default: the number of cores)")
+    p.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help="submit the cases to a Dask scheduler (pip install 'etwrv[cluster]')")
+    p.add_argument("--retries", type=int, default=2,
+                   help="real time: repeats of a case invalid because something tripped "
+                        "before the onset (default 2)")
+    p.add_argument("--out", type=Path, default=Path("runs/faults"))
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--json", action="store_true", help="last stdout line = the case results")
+    p.add_argument("--strict", action="store_true",
+                   help="exit 1 when a case fails (default: 0 once the campaign has run)")
+    p.set_defaults(func=main)
+
+
+def select(cases: Iterable[Case], quick: bool, names: list[str]) -> list[Case]:
+    """The cases to run: --quick ones, or those named (prefixes)."""
+    out = [c for c in cases if (c.quick or not quick)
+           and (not names or any(c.name.startswith(n) for n in names))]
+    if not out:
+        raise MatrixError("no case selected (check --case / --quick)")
+    return out
+
+
+def _run_one(case: Case, mode: str, out: str, retries: int) -> dict[str, Any]:
+    """A worker's job (module-level: picklable for process pools and Dask)."""
+    from etwrv.faults.runner import run_case
+
+    return run_case(case, mode, Path(out), retries)
+
+
+def _progress(done: int, total: int, r: dict[str, Any]) -> None:
+    what = "pass" if r["pass"] else "FAIL: " + "; ".join(r["reasons"])
+    reaction = "" if r["reaction_ms"] is None else f" after {r['reaction_ms']:g} ms"
+    print(f"[{done}/{total}] {r['case']}: {r['observed_state']}{reaction}, "
+          f"{'balanced' if r['balanced'] else 'fell' if r['balanced'] is False else '?'}, "
+          f"{what} ({r['wall_s']} s)", file=sys.stderr, flush=True)
+
+
+def run_cases(cases: list[Case], mode: str, out: Path, jobs: int = 1, retries: int = 2,
+              dask_address: str | None = None,
+              progress: Callable[[int, int, dict[str, Any]], None] | None = _progress,
+              ) -> list[dict[str, Any]]:
+    """Run ``cases`` (in matrix order in the result) on a pool or a Dask cluster."""
+    from etwrv.faults.analyse import apply_baselines
+
+    by_name: dict[str, dict[str, Any]] = {}
+    if dask_address is not None:
+        try:
+            from distributed import Client, as_completed
+        except ImportError as exc:
+            raise ValueError("--dask needs the cluster extra: pip install 'etwrv[cluster]'") \
+                from exc
+        with Client(dask_address) as client:
+            futures = [client.submit(_run_one, c, mode, str(out), retries, key=f"case-{c.name}",
+                                     pure=False) for c in cases]
+            for future in as_completed(futures):
+                r = future.result()
+                by_name[r["case"]] = r
+                if progress:
+                    progress(len(by_name), len(cases), r)
+    else:
+        with concurrent.futures.ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
+            pending = {pool.submit(_run_one, c, mode, str(out), retries) for c in cases}
+            for future in concurrent.futures.as_completed(pending):
+                r = future.result()
+                by_name[r["case"]] = r
+                if progress:
+                    progress(len(by_name), len(cases), r)
+    results = [by_name[c.name] for c in cases]
+    apply_baselines(results)
+    return results
+
+
+def _code_version() -> str:
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown (no git)"
+    return head + (" + uncommitted changes" if dirty else "")
+
+
+def main(args: argparse.Namespace) -> int:
+    """Entry point of `etwrv faults`."""
+    if args.jobs < 1:
+        raise ValueError(f"--jobs must be >= 1 (got {args.jobs})")
+    cases = select(load_matrix(args.matrix), args.quick, args.case)
+    t0 = time.monotonic()
+    print(f"etwrv faults: {len(cases)} cases, {args.mode}, "
+          f"{'dask ' + args.dask if args.dask else str(args.jobs) + ' jobs'} -> {args.out}",
+          file=sys.stderr, flush=True)
+    results = run_cases(cases, args.mode, args.out, args.jobs, args.retries, args.dask)
+    from etwrv.faults.report import brief, write_outputs
+
+    header = {
+        "command": "etwrv " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["faults"]
+        else "etwrv faults", "mode": args.mode,
+        "matrix": str(args.matrix or "etwrv/faults/default.toml") + (" --quick" if args.quick
+                                                                    else ""),
+        "code": _code_version(), "jobs": args.jobs if args.dask is None else f"dask {args.dask}",
+        "wall_s": time.monotonic() - t0, "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
+    }
+    write_outputs(results, header, args.out, plots=not args.no_plots)
+    n_pass = sum(1 for r in results if r["pass"])
+    print(f"{n_pass} of {len(results)} cases pass ({header['wall_s']:.0f} s); wrote "
+          f"{args.out}/faults.md, faults.json", file=sys.stderr)
+    if args.json:
+        print(json.dumps([brief(r) for r in results]))
+    return 1 if args.strict and n_pass < len(results) else 0

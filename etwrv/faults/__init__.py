@@ -1,0 +1,1 @@
+"""The fault campaign of ``etwrv faults``: matrix (data), runner, analysis, report."""

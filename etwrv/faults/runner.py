@@ -1,0 +1,172 @@
+"""Run one faulted scenario: both processes on a bus of their own, the faults, the bus log.
+
+:func:`run_faulted` is ``etwrv.twoprocess.run_two_process`` for a run that may end badly: the
+emulator gets the emulator-side faults (``--faults faults.json``), a :class:`ProcessFaults`
+thread plays stall/hog/kill on the scenario's clock, and a controller that exits early (killed,
+crashed) does not abort the run: the emulator plays the scenario to its end, so the plant shows
+what a dead controller does to the vehicle. Writes the run folder (commands.txt, bus.log,
+controller_* and emulator_* files, faults.log, process_faults.json) and returns what the
+analysis needs besides it (exit codes, wall time, clock offset of the bus log).
+
+:func:`run_case` is one campaign case: the case's scenario, the run, the analysis, and in real
+time up to ``retries`` repeats of a case that was invalid (something tripped before the onset).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from etwrv.buslog import BusRecorder
+from etwrv.faults.matrix import Case, case_scenario
+from etwrv.faults.procfaults import ProcessFaults
+from etwrv.twoprocess import (
+    _controller_config,
+    _open_recorder_bus,
+    _stop,
+    bus_arguments,
+    embedded_bus_config,
+)
+from etwrv_can.dbc import load_database
+from plant_emulator.faults import FaultSpec
+from plant_emulator.scenario import Scenario
+
+_RELEASED = re.compile(r"released sample=(\d+) mono_s=([0-9.]+)")
+SIM_SYNC_ID = load_database().get_message_by_name("SIM_SYNC").frame_id
+
+
+class _ScenarioClock:
+    """Scenario time of a running emulator: its release line, then (lockstep) the SIM_SYNC
+    count the bus recorder heard, or (real time) the monotonic time since the release."""
+
+    def __init__(self, emulator_log: Path, recorder: BusRecorder, lockstep: bool,
+                 dt_s: float) -> None:
+        self._log = emulator_log
+        self._recorder = recorder
+        self._lockstep = lockstep
+        self._dt_s = dt_s
+        self.release: tuple[int, float] | None = None
+        self._next_read = 0.0
+
+    def __call__(self) -> float | None:
+        if self.release is None:
+            now = time.monotonic()
+            if now < self._next_read:
+                return None
+            self._next_read = now + 0.01
+            try:
+                found = _RELEASED.search(self._log.read_text(encoding="utf-8", errors="replace"))
+            except OSError:
+                return None
+            if found is None:
+                return None
+            self.release = (int(found.group(1)), float(found.group(2)))
+        sample, mono = self.release
+        if self._lockstep:
+            return (self._recorder.frames_of(SIM_SYNC_ID) - 1 - sample) * self._dt_s
+        return time.monotonic() - mono
+
+
+def run_faulted(
+    scenario: Scenario,
+    faults: Sequence[FaultSpec],
+    mode: str,
+    out_dir: Path,
+    controller: str = "fwnn",
+    backend: str = "float",
+    timeout_s: float | None = None,
+) -> dict[str, Any]:
+    """Run ``scenario`` with ``faults`` in ``mode``; the run folder is ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    config = embedded_bus_config()  # a group and port of this run's own (parallel cases)
+    bus_args = bus_arguments(config)
+    (out / "scenario.json").write_text(json.dumps(scenario.to_document(), indent=1))
+    emulator_faults = [f.to_document() for f in faults if f.in_emulator]
+    (out / "faults.json").write_text(json.dumps({"faults": emulator_faults}, indent=1))
+    py = sys.executable
+    ctrl_cmd = [
+        py, "-m", "firmware_py", *bus_args,
+        "--trigger", "sync" if mode == "lockstep" else "timer",
+        "--rate-hz", repr(scenario.control_rate_hz), "--controller", controller,
+        "--backend", backend, "--stats-out", str(out / "controller_stats.json"),
+        "--trace-out", str(out / "controller_trace.csv"),
+        *(["--no-realtime"] if mode == "lockstep" else []),
+    ]
+    config_file = _controller_config(scenario, controller, out)
+    if config_file is not None:
+        ctrl_cmd += ["--config", str(config_file)]
+    emu_cmd = [py, "-m", "plant_emulator", *bus_args, "--scenario", str(out / "scenario.json"),
+               "--mode", mode, "--out", str(out), "--faults", str(out / "faults.json"),
+               "--announce-release"]
+    (out / "commands.txt").write_text(" ".join(ctrl_cmd) + "\n" + " ".join(emu_cmd) + "\n")
+    limit_s = timeout_s if timeout_s is not None else 120.0 + 20.0 * scenario.duration_s
+    recorder = BusRecorder(_open_recorder_bus(config), out / "bus.log")
+    wall_minus_mono_s = time.time() - time.monotonic()
+    recorder.start()
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    info: dict[str, Any] = {"mode": mode, "bus": config, "wall_minus_mono_s": wall_minus_mono_s,
+                            "controller_exit_early": None, "timed_out": False}
+    t0 = time.monotonic()
+    with (out / "controller.log").open("wb") as ctrl_log, \
+            (out / "emulator.log").open("wb") as emu_log:
+        ctrl = subprocess.Popen(ctrl_cmd, stdout=ctrl_log, stderr=subprocess.STDOUT, env=env)
+        emu: subprocess.Popen[bytes] | None = None
+        procs: ProcessFaults | None = None
+        try:
+            time.sleep(0.2)
+            emu = subprocess.Popen(emu_cmd, stdout=emu_log, stderr=subprocess.STDOUT, env=env)
+            clock = _ScenarioClock(out / "emulator.log", recorder, mode == "lockstep",
+                                   1.0 / scenario.control_rate_hz)
+            procs = ProcessFaults(faults, {"controller": ctrl.pid, "emulator": emu.pid}, clock)
+            procs.start()
+            while emu.poll() is None:
+                if ctrl.poll() is not None and info["controller_exit_early"] is None:
+                    info["controller_exit_early"] = ctrl.returncode
+                if time.monotonic() - t0 > limit_s:
+                    info["timed_out"] = True
+                    break
+                time.sleep(0.05)
+            if emu.returncode is not None and emu.returncode < 0:
+                time.sleep(1.0)  # the emulator was killed: let the controller react
+        finally:
+            if procs is not None:
+                procs.stop()
+            if emu is not None:
+                info["emulator_exit"] = _stop(emu)
+            info["controller_exit"] = _stop(ctrl)
+            recorder.stop()
+            recorder.close_bus()
+    info["wall_s"] = round(time.monotonic() - t0, 3)
+    info["recorder_error"] = None if recorder.error is None else repr(recorder.error)
+    info["process_faults"] = [] if procs is None else procs.events
+    (out / "process_faults.json").write_text(json.dumps(info["process_faults"], indent=1))
+    (out / "run.json").write_text(json.dumps(info, indent=1, default=str))
+    return info
+
+
+def run_case(case: Case, mode: str, out_root: Path, retries: int = 2) -> dict[str, Any]:
+    """One campaign case -> its result (etwrv.faults.analyse.CASE_KEYS and more).
+
+    Real time: a case in which something tripped before the onset is invalid and repeated, at
+    most ``retries`` times; every attempt's folder is kept (``NAME``, ``NAME.retry1``, ...)."""
+    from etwrv.faults.analyse import analyse_case
+
+    scenario = case_scenario(case)
+    attempts = 1 + (retries if mode == "realtime" else 0)
+    result: dict[str, Any] = {}
+    for attempt in range(attempts):
+        folder = out_root / (case.name if attempt == 0 else f"{case.name}.retry{attempt}")
+        info = run_faulted(scenario, case.faults, mode, folder)
+        result = analyse_case(case, mode, folder, info)
+        result["attempts"] = attempt + 1
+        if result["valid"]:
+            break
+    return result

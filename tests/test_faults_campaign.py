@@ -1,0 +1,126 @@
+"""`etwrv faults`: the matrix as data, and a short lockstep campaign over the bus (both processes).
+
+The campaign reports whatever the controller does; these tests check that what it reports is
+what happened (the verdict follows from the recorded run, the bus and the plant), and they
+assert the rows whose bar today's firmware already has to meet: a drive error cuts the torque
+within the heartbeat bound, and no torque frame is ever non-finite or beyond the limit.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from etwrv.faults.analyse import CASE_KEYS
+from etwrv.faults.matrix import EXPECTATIONS, MatrixError, load_matrix, parse_matrix
+from etwrv.runfiles import read_table
+from plant_emulator.faults import KINDS
+
+SHORT = """
+[campaign]
+scenario = "fig3"
+onset_s = 1.01
+after_s = 1.0
+
+[[case]]
+kind = "none"
+expect = "none"
+riding = false
+
+[[case]]
+kind = "gap"
+target = "imu"
+magnitudes = [20]
+riding = false
+expect = "ride_through"
+pitch_margin_deg = 1.0
+
+[[case]]
+kind = "drive_error"
+target = "axis_left"
+riding = false
+expect = "torque_off"
+bound_ms = 102
+"""
+
+
+def test_shipped_matrix_covers_every_kind_at_its_magnitudes() -> None:
+    cases = load_matrix()
+    kinds = {c.kind for c in cases}
+    assert kinds == {*KINDS, "none"}
+    names = [c.name for c in cases]
+    assert len(names) == len(set(names))
+    gaps = {c.magnitude for c in cases if c.kind == "gap" and c.target == "imu"}
+    assert {4.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0, None} <= gaps
+    assert {c.magnitude for c in cases if c.kind == "loss"} == {1.0, 5.0, 20.0}
+    assert {c.magnitude for c in cases if c.kind == "corrupt" and c.faults[0].param(
+        "mode") == "crc"} >= {1.0, 3.0, 10.0, 100.0}
+    assert {c.riding for c in cases if c.kind == "gap"} == {False, True}
+    assert all(c.expect in EXPECTATIONS for c in cases)
+    assert "gap-imu-100ms-riding" in names and "gap-imu-permanent-riding" in names
+    assert any(c.quick for c in cases)
+
+
+def test_matrix_errors_name_the_key_path() -> None:
+    with pytest.raises(MatrixError, match=r"x.toml: case\[0\].expect: one of"):
+        parse_matrix({"case": [{"kind": "gap", "expect": "maybe"}]}, "x.toml")
+    with pytest.raises(MatrixError, match=r"case\[0\].magnitude: missing"):
+        parse_matrix({"case": [{"kind": "loss", "expect": "ride_through"}]})
+    with pytest.raises(MatrixError, match=r"case\[0\].colour: unknown key"):
+        parse_matrix({"case": [{"kind": "gap", "expect": "none", "colour": 1}]})
+
+
+def test_bad_matrix_file_is_one_line_and_exit_2(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[[case]]\nkind = "gap"\nexpect = "sometimes"\n')
+    out = subprocess.run([sys.executable, "-m", "etwrv", "faults", str(bad)],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2
+    assert out.stderr.startswith("etwrv faults: error:") and "Traceback" not in out.stderr
+    assert "case[0].expect" in out.stderr
+
+
+@pytest.mark.slow
+def test_short_lockstep_campaign_reports_what_happened(tmp_path: Path) -> None:
+    matrix = tmp_path / "short.toml"
+    matrix.write_text(SHORT)
+    out = subprocess.run(
+        [sys.executable, "-m", "etwrv", "faults", str(matrix), "--jobs", "2", "--out",
+         str(tmp_path / "camp"), "--json"], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    brief = json.loads(out.stdout.strip().splitlines()[-1])
+    assert [r["case"] for r in brief] == ["none-standing", "gap-imu-20ms-standing",
+                                         "drive_error-axis_left-standing"]
+    assert all(set(r) == set(CASE_KEYS) for r in brief)
+    assert out.stderr.count("] ") >= 3  # a progress line per case
+    full = json.loads((tmp_path / "camp" / "faults.json").read_text())["results"]
+    md = (tmp_path / "camp" / "faults.md").read_text()
+    for r in full:
+        assert r["case"] in md
+        assert r["bad_torque_frames"] == 0 and r["bus"]["torque_frames"] > 500
+        assert r["pass"] == (not r["reasons"])
+        # The outcome is the plant's: max |pitch| from the emulator's own trace.
+        emu = read_table(Path(r["folder"]) / "emulator_trace.csv")
+        assert r["max_abs_pitch_deg"] == pytest.approx(
+            float(abs(emu["pitch_rad"]).max()) * 57.29577951308232, abs=1e-3)
+        assert r["controller_exit_early"] is None
+        if not r["pass"]:
+            assert (tmp_path / "camp" / "failed" / f"{r['case']}.png").is_file()
+    none, gap, drive = full
+    assert none["pass"] and none["observed_state"] == "RUNNING" and none["balanced"]
+    # The gap was injected where and as long as asked, and logged with its time.
+    events = [(e["event"], e["t_s"]) for e in gap["fault_events"]]
+    assert events == [("start", pytest.approx(1.01)), ("end", pytest.approx(1.03))]
+    assert "gap imu 20 ms" in (Path(gap["folder"]) / "faults.log").read_text()
+    if gap["observed_state"] in ("SAFE", "FAULT"):  # reported as failing, never skipped
+        assert not gap["pass"] and gap["reaction_ms"] is not None
+    # The drive-error row holds: FAULT within one heartbeat period (+1 cycle), drives IDLE.
+    assert drive["observed_state"] == "FAULT" and drive["pass"], drive["reasons"]
+    assert 0.0 <= drive["reaction_ms"] <= 102.0
+    assert "drive_error" in drive["fault_bits_after_onset"]
+    assert all(x is not None and x - 1.01 <= 0.104 for x in drive["drives_idle_at_s"])
+    assert drive["bus"]["after_latch_nonzero"] == 0
