@@ -110,6 +110,9 @@ def run_cases(cases: list[Case], mode: str, out: Path, jobs: int = 1, retries: i
 
 
 def _code_version() -> str:
+    """The git commit of this tree (ETWRV_CODE_VERSION when set: a tree exported from git)."""
+    if os.environ.get("ETWRV_CODE_VERSION"):
+        return os.environ["ETWRV_CODE_VERSION"]
     try:
         head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                               text=True, timeout=10, check=True).stdout.strip()
