@@ -124,3 +124,17 @@ def test_short_lockstep_campaign_reports_what_happened(tmp_path: Path) -> None:
     assert "drive_error" in drive["fault_bits_after_onset"]
     assert all(x is not None and x - 1.01 <= 0.104 for x in drive["drives_idle_at_s"])
     assert drive["bus"]["after_latch_nonzero"] == 0
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--fault", "gap:imu"], "--fault 'gap:imu': 'imu' is not key=value"),
+    (["--fault", "gapp:target=imu"], ".kind: must be one of"),
+    (["--mode", "inprocess", "--fault", "gap:target=imu,start_s=1,duration_s=0.1"],
+     "faults need --mode lockstep or realtime"),
+])
+def test_run_fault_option_errors_are_one_line(args: list[str], message: str) -> None:
+    out = subprocess.run([sys.executable, "-m", "etwrv", "run", "fig3", *args],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2, out.stderr
+    assert message in out.stderr and "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1

@@ -136,7 +136,7 @@ def main(args: argparse.Namespace) -> int:
     from etwrv.faults.report import brief, write_outputs
 
     header = {
-        "command": "etwrv " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["faults"]
+        "command": " ".join(["etwrv", *sys.argv[1:]]) if sys.argv[1:2] == ["faults"]
         else "etwrv faults", "mode": args.mode,
         "matrix": str(args.matrix or "etwrv/faults/default.toml") + (" --quick" if args.quick
                                                                     else ""),

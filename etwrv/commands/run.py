@@ -32,6 +32,9 @@ def add_subparser(subparsers: Any) -> None:
                         ".asc, .blf, .csv, ...")
     p.add_argument("--backend", choices=("float", "fixed"), default="float",
                    help="control-step arithmetic: float, or fixed (the Q-format twin)")
+    p.add_argument("--fault", action="append", default=[], metavar="KIND:key=value,...",
+                   help="inject a fault (repeatable; beside the scenario's [[faults]]; "
+                        "docs/faults.md), e.g. gap:target=imu,start_s=1,duration_s=0.1")
     p.set_defaults(func=main)
 
 
@@ -83,8 +86,19 @@ def main(args: argparse.Namespace) -> int:
 
         check_bus_load(scenario.control_rate_hz, force=args.force)
     out_dir = args.out if args.out is not None else Path("runs") / scenario.name
-    metrics = run_to_dir(scenario, args.mode, args.controller, out_dir, args.backend,
-                         args.bus_log)
+    from plant_emulator.faults import parse_fault_option
+
+    faults = (*scenario.faults, *(parse_fault_option(text) for text in args.fault))
+    if faults:  # the emulator plays them; stall/hog/kill need etwrv's process control
+        if args.mode == "inprocess":
+            raise ValueError("faults need --mode lockstep or realtime (the emulator plays them)")
+        from etwrv.faults.runner import run_with_faults
+
+        metrics = run_with_faults(scenario, faults, args.mode, args.controller, out_dir,
+                                  args.backend, args.bus_log)
+    else:
+        metrics = run_to_dir(scenario, args.mode, args.controller, out_dir, args.backend,
+                             args.bus_log)
     wall = metrics.pop("_wall_time_s", None)
     from etwrv.plot import PLOT_MISSING, plotting_available
 

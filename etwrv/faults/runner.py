@@ -14,6 +14,7 @@ time up to ``retries`` repeats of a case that was invalid (something tripped bef
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import re
@@ -28,7 +29,9 @@ from etwrv.buslog import BusRecorder
 from etwrv.faults.matrix import Case, case_scenario
 from etwrv.faults.procfaults import ProcessFaults
 from etwrv.twoprocess import (
+    TwoProcessError,
     _controller_config,
+    _finish,
     _open_recorder_bus,
     _stop,
     bus_arguments,
@@ -82,13 +85,16 @@ def run_faulted(
     controller: str = "fwnn",
     backend: str = "float",
     timeout_s: float | None = None,
+    bus_log: str = "bus.log",
 ) -> dict[str, Any]:
-    """Run ``scenario`` with ``faults`` in ``mode``; the run folder is ``out_dir``."""
+    """Run ``scenario`` with ``faults`` (its own [[faults]] are not played: pass them here) in
+    ``mode``; the run folder is ``out_dir``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     config = embedded_bus_config()  # a group and port of this run's own (parallel cases)
     bus_args = bus_arguments(config)
-    (out / "scenario.json").write_text(json.dumps(scenario.to_document(), indent=1))
+    document = dataclasses.replace(scenario, faults=()).to_document()
+    (out / "scenario.json").write_text(json.dumps(document, indent=1))
     emulator_faults = [f.to_document() for f in faults if f.in_emulator]
     (out / "faults.json").write_text(json.dumps({"faults": emulator_faults}, indent=1))
     py = sys.executable
@@ -108,7 +114,7 @@ def run_faulted(
                "--announce-release"]
     (out / "commands.txt").write_text(" ".join(ctrl_cmd) + "\n" + " ".join(emu_cmd) + "\n")
     limit_s = timeout_s if timeout_s is not None else 120.0 + 20.0 * scenario.duration_s
-    recorder = BusRecorder(_open_recorder_bus(config), out / "bus.log")
+    recorder = BusRecorder(_open_recorder_bus(config), out / bus_log)
     wall_minus_mono_s = time.time() - time.monotonic()
     recorder.start()
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
@@ -150,6 +156,28 @@ def run_faulted(
     (out / "process_faults.json").write_text(json.dumps(info["process_faults"], indent=1))
     (out / "run.json").write_text(json.dumps(info, indent=1, default=str))
     return info
+
+
+def run_with_faults(scenario: Scenario, faults: Sequence[FaultSpec], mode: str,
+                    controller: str, out_dir: Path, backend: str = "float",
+                    bus_log: str = "bus.log") -> dict[str, Any]:
+    """``etwrv run --fault ...``: the faulted run, then the usual metrics.json, trace.csv and
+    plot.png (etwrv.twoprocess), with the injected faults and process outcomes added."""
+    info = run_faulted(scenario, faults, mode, Path(out_dir), controller, backend,
+                       bus_log=bus_log)
+    out = Path(out_dir)
+    if not (out / "controller_stats.json").exists() or not (out / "emulator.json").exists():
+        raise TwoProcessError(
+            f"the run left no controller stats or emulator summary (controller exit "
+            f"{info.get('controller_exit')}, emulator exit {info.get('emulator_exit')}): see "
+            f"{out}/controller.log and emulator.log; the bus log is {out}/{bus_log}")
+    metrics = _finish(scenario, mode, controller, out, bus_log, int(info["controller_exit"]),
+                      float(info["wall_s"]), True)
+    emu = json.loads((out / "emulator.json").read_text())
+    metrics["injected_faults"] = emu.get("fault_events", []) + info["process_faults"]
+    metrics["controller_exit_early"] = info["controller_exit_early"]
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=1, default=str))
+    return metrics
 
 
 def run_case(case: Case, mode: str, out_root: Path, retries: int = 2) -> dict[str, Any]:
