@@ -269,10 +269,11 @@ class ControllerApp:
             status |= FAULT_TIMING
         if safety.torque_allowed:
             predictor = self.predictor
-            if predictor.fill(self.meas, imu_new, left_new, right_new, dt):
+            imu_lost = imu_age > self.config.safety.imu_ride_through_s
+            if predictor.fill(self.meas, imu_new, left_new, right_new, dt, imu_lost):
                 self.predicted_cycles += 1
                 status |= FAULT_PREDICTED
-            self.step.update(self.meas, safety.cmd_out, dt, out)
+            self.step.update(self.meas, safety.cmd_out, dt, out, imu_new)
             fault = out.fault
             tl = out.torque_left_nm
             tr = out.torque_right_nm

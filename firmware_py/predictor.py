@@ -13,11 +13,14 @@ are present::
 
     ω⁻ = ω + dt·(A43·θ + B4·C_θ + d_ω);   θ⁻ = θ + dt·ω⁻;   v⁻ = v + dt·(A23·θ + B2·C_θ + d_v)
 
-* IMU missing, encoders present: a steady-state Kalman filter on the one measurement left, the
-  mean wheel rate relative to the chassis y = v/R − ω_p (pitch is observable from it and the
-  known torque), corrects (θ⁻, ω⁻, v⁻); the synthesized IMU sample makes the estimator land on
-  the corrected pitch: gyro_y = (θ̂ − θ)/dt, an accelerometer consistent with θ̂ (so the tilt
-  filter is not pulled), yaw rate from odometry.
+* IMU missing within its interval: the prediction alone (the encoders' rates are used as
+  they are). IMU lost beyond it, encoders present: a steady-state Kalman filter on the one
+  measurement left, the mean wheel rate relative to the chassis y = v/R − ω_p (pitch is
+  observable from it and the known torque), corrects (θ⁻, ω⁻, v⁻).
+* IMU missing either way: the synthesized sample brings the estimator onto the predicted
+  pitch, gyro_y = ω̂ + (θ̂ − θ_est − ω̂·dt)/sync_time_constant_s, and the step is told the sample
+  is predicted (``accel_valid`` False: its tilt filter integrates the gyro only, so the
+  synthesized accelerometer, consistent with the pitch, is not used); yaw rate from odometry.
 * encoders missing, IMU present: the wheel rates follow from v⁻ and the measured gyro (one wheel
   present: the other from it and the last wheel-speed difference).
 * both missing: pure prediction (the interval of docs/safety.md bounds how long).
@@ -48,42 +51,55 @@ def nominal_model(c: ControlConfig) -> tuple[float, float, float, float]:
 
 
 def wheel_rate_kalman_gain(a43: float, a23: float, radius_m: float, dt_s: float,
-                           accel_noise: float = 0.5, rate_noise_rad_s: float = 0.05,
-                           iterations: int = 4000) -> tuple[float, float, float]:
-    """Steady-state Kalman gain (θ, ω, v) for y = v/R − ω on the discrete nominal model.
+                           accel_noise: float = 0.05, rate_noise_rad_s: float = 0.05
+                           ) -> tuple[float, float, float]:
+    """Steady-state Kalman gain K (θ, ω, v) for y = v/R − ω on the discrete nominal model
+    (x̂ = x⁻ + K·(y − H·x⁻)).
 
-    Process noise: ``accel_noise`` (rad/s² on ω, m/s² on v, white over one period: the
-    model error); measurement noise ``rate_noise_rad_s`` (the drive's velocity estimate).
-    Riccati iteration at construction (not real-time).
+    Process noise: ``accel_noise`` (rad/s² on ω, m/s² on v, white over one period: what the
+    learnt disturbance leaves of the model error); measurement noise ``rate_noise_rad_s`` (the
+    drive's velocity estimate). With the defaults the observer's poles are about −7.9 and
+    −4.9 ± 2.5j 1/s. The Riccati equation is solved once at construction by the structured
+    doubling algorithm (numpy; not real-time).
     """
-    f = ((1.0 + dt_s * dt_s * a43, dt_s, 0.0), (dt_s * a43, 1.0, 0.0), (dt_s * a23, 0.0, 1.0))
-    h = (0.0, -1.0, 1.0 / radius_m)
-    q = (1e-10, (accel_noise * dt_s) ** 2, (accel_noise * dt_s) ** 2)
+    import numpy as np
+
+    f = np.array([[1.0 + dt_s * dt_s * a43, dt_s, 0.0], [dt_s * a43, 1.0, 0.0],
+                  [dt_s * a23, 0.0, 1.0]])
+    h = np.array([[0.0, -1.0, 1.0 / radius_m]])
+    q = np.diag([1e-12, (accel_noise * dt_s) ** 2, (accel_noise * dt_s) ** 2])
     r = rate_noise_rad_s ** 2
-    p = [[1e-4 if i == j else 0.0 for j in range(3)] for i in range(3)]
-    gain = (0.0, 0.0, 0.0)
-    for _ in range(iterations):
-        # Predict: P = F P Fᵀ + Q.
-        fp = [[sum(f[i][k] * p[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
-        p = [[sum(fp[i][k] * f[j][k] for k in range(3)) + (q[i] if i == j else 0.0)
-              for j in range(3)] for i in range(3)]
-        ph = [sum(p[i][k] * h[k] for k in range(3)) for i in range(3)]
-        s = sum(h[i] * ph[i] for i in range(3)) + r
-        gain = (ph[0] / s, ph[1] / s, ph[2] / s)
-        p = [[p[i][j] - gain[i] * ph[j] for j in range(3)] for i in range(3)]
-    return gain
+    # SDA for P = F P Fᵀ − F P Hᵀ (H P Hᵀ + r)⁻¹ H P Fᵀ + Q (the a-priori covariance).
+    a_k = f.T.copy()
+    g_k = h.T @ h / r
+    h_k = q.copy()
+    eye = np.eye(3)
+    for _ in range(60):
+        w = np.linalg.solve(eye + g_k @ h_k, eye)
+        a_next = a_k @ w @ a_k
+        g_k = g_k + a_k @ w @ g_k @ a_k.T
+        h_next = h_k + a_k.T @ h_k @ w @ a_k
+        done = np.max(np.abs(h_next - h_k)) <= 1e-15 * max(1.0, float(np.max(np.abs(h_next))))
+        a_k, h_k = a_next, h_next
+        if done:
+            break
+    p = h_k
+    k = p @ h.T / (float((h @ p @ h.T)[0, 0]) + r)
+    return float(k[0, 0]), float(k[1, 0]), float(k[2, 0])
 
 
 class SamplePredictor:
     """Fills the slots of a missing sample with a prediction (see the module docstring)."""
 
     def __init__(self, config: ControlConfig, period_s: float,
-                 disturbance_time_constant_s: float = 0.5) -> None:
+                 disturbance_time_constant_s: float = 0.5,
+                 sync_time_constant_s: float = 0.02) -> None:
         self.cfg = config
         self.a43, self.b4, self.a23, self.b2 = nominal_model(config)
         self.radius_m = config.wheel_radius_m
         self.gain = wheel_rate_kalman_gain(self.a43, self.a23, self.radius_m, period_s)
         self.disturbance_time_constant_s = disturbance_time_constant_s
+        self.sync_time_constant_s = sync_time_constant_s
         self.reset()
 
     def reset(self) -> None:
@@ -94,10 +110,10 @@ class SamplePredictor:
         self.torque_nm = 0.0  # C_θ applied last cycle (sum of the wheel torques)
         self.dist_pitch_rad_s2 = 0.0
         self.dist_speed_m_s2 = 0.0
+        self._pred_pitch = 0.0
         self._pred_rate = 0.0
         self._pred_speed = 0.0
-        self._acc_w = 0.0
-        self._acc_v = 0.0
+        self._est_pitch = 0.0  # the step's pitch after the last cycle
         self._half_diff = 0.0  # (ω_L − ω_R)/2 of the last real encoder pair
         self._gyro_x = 0.0
         self._gyro_z = 0.0
@@ -109,14 +125,18 @@ class SamplePredictor:
         self.pitch_rad = pitch_rad
         self.pitch_rate_rad_s = pitch_rate_rad_s
         self.speed_m_s = speed_m_s
+        self._est_pitch = pitch_rad
         self.started = True
         self.last_real = False
 
     def fill(self, m: Measurements, imu_new: bool, left_new: bool, right_new: bool,
-             dt_s: float) -> bool:
+             dt_s: float, imu_lost: bool = False) -> bool:
         """Predict one period; write synthesized values into the missing slots of ``m``.
 
-        Returns True when anything was synthesized (the cycle runs on a prediction).
+        ``imu_lost``: the IMU is gone beyond its ride-through interval; only then does the
+        wheel-rate Kalman filter correct the prediction (measured: within the interval the
+        learnt-disturbance prediction alone is better, docs/safety.md). Returns True when
+        anything was synthesized (the cycle runs on a prediction).
         """
         th = self.pitch_rad
         u = self.torque_nm
@@ -125,20 +145,19 @@ class SamplePredictor:
         w_pred = self.pitch_rate_rad_s + dt_s * acc_w
         th_pred = th + dt_s * w_pred
         v_pred = self.speed_m_s + dt_s * acc_v
-        self._pred_rate = w_pred
-        self._pred_speed = v_pred
-        self._acc_w = acc_w
-        self._acc_v = acc_v
         enc_new = left_new and right_new
         if imu_new:
             self._gyro_x = m.gyro_x_rad_s
             self._gyro_z = m.gyro_z_rad_s
             if enc_new:
                 self._half_diff = 0.5 * (m.left_rel_rate_rad_s - m.right_rel_rate_rad_s)
+                self._pred_pitch = th_pred
+                self._pred_rate = w_pred
+                self._pred_speed = v_pred
                 return False
         inv_r = 1.0 / self.radius_m
         if not imu_new:
-            if enc_new:
+            if enc_new and imu_lost:
                 # Steady-state Kalman correction on the mean relative wheel rate.
                 y = 0.5 * (m.left_rel_rate_rad_s + m.right_rel_rate_rad_s)
                 nu = y - (v_pred * inv_r - w_pred)
@@ -146,9 +165,14 @@ class SamplePredictor:
                 th_pred += k[0] * nu
                 w_pred += k[1] * nu
                 v_pred += k[2] * nu
-                self._pred_rate = w_pred
-                self._pred_speed = v_pred
-            self._synth_imu(m, th_pred, (th_pred - th) / dt_s, acc_v, acc_w, enc_new)
+            # The estimator integrates the synthesized gyro: the filter's rate plus a pull of
+            # the estimator's pitch onto the filter's within sync_time_constant_s.
+            est = self._est_pitch
+            rate = w_pred + (th_pred - est - w_pred * dt_s) / self.sync_time_constant_s
+            self._synth_imu(m, est + rate * dt_s, rate, acc_v, acc_w, enc_new)
+        self._pred_pitch = th_pred
+        self._pred_rate = w_pred
+        self._pred_speed = v_pred
         rate = m.gyro_y_rad_s
         if not enc_new:
             mean = v_pred * inv_r - rate
@@ -193,19 +217,21 @@ class SamplePredictor:
 
     def learn(self, torque_nm: float, pitch_rad: float, pitch_rate_rad_s: float,
               speed_m_s: float, imu_real: bool, enc_real: bool, dt_s: float) -> None:
-        """After the step: take its estimate as the new state; with both sensors real, the
-        one-step residual of the model updates the disturbance (low-pass)."""
+        """After the step: with the IMU real, the step's estimate is the new state (and, with
+        both sensors real two cycles running, the model's one-step residual updates the
+        disturbance, low-pass); without it the filter keeps its own state."""
         if imu_real and enc_real and self.last_real:
             beta = dt_s / (self.disturbance_time_constant_s + dt_s)
             self.dist_pitch_rad_s2 += beta * ((pitch_rate_rad_s - self._pred_rate) / dt_s)
             self.dist_speed_m_s2 += beta * ((speed_m_s - self._pred_speed) / dt_s)
         self.last_real = imu_real and enc_real
         self.torque_nm = torque_nm
-        self.pitch_rad = pitch_rad  # the estimator landed on the prediction (same tilt state)
+        self._est_pitch = pitch_rad
         if imu_real:
+            self.pitch_rad = pitch_rad
             self.pitch_rate_rad_s = pitch_rate_rad_s
-            self.speed_m_s = speed_m_s
+            self.speed_m_s = speed_m_s if enc_real else self._pred_speed
         else:
-            # Keep the filter's own rate and speed (the step's are angle-consistent copies).
+            self.pitch_rad = self._pred_pitch
             self.pitch_rate_rad_s = self._pred_rate
             self.speed_m_s = self._pred_speed

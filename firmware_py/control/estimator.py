@@ -55,8 +55,11 @@ class StateEstimator:
         self._last_speed = 0.0
         self._last_rate = 0.0
 
-    def update(self, m: Measurements, dt_s: float) -> None:
-        """Advance the estimate by one sample (inputs already checked finite)."""
+    def update(self, m: Measurements, dt_s: float, accel_valid: bool = True) -> None:
+        """Advance the estimate by one sample (inputs already checked finite).
+
+        ``accel_valid`` False (a predicted IMU sample, firmware_py/predictor.py): the tilt
+        is the integrated gyro alone, the accelerometer does not pull it."""
         c = self.cfg
         r = c.wheel_radius_m
         rate = m.gyro_y_rad_s
@@ -84,7 +87,7 @@ class StateEstimator:
         fz = m.accel_z_m_s2 - (a * s - h * rate * rate - xm * wdot)
         th_acc = math.atan2(-fx, fz)
         # Complementary filter: gyro integration, accelerometer pull with time constant tau.
-        k = dt_s / (c.tilt_time_constant_s + dt_s)
+        k = dt_s / (c.tilt_time_constant_s + dt_s) if accel_valid else 0.0
         th_pred = th + rate * dt_s
         self.pitch_rad = th_pred + k * (th_acc - th_pred)
         self.pitch_rate_rad_s = rate

@@ -160,8 +160,10 @@ class ControlStep:
         out.torque_right_nm = 0.0
         out.fault = fault
 
-    def update(self, meas: Measurements, cmd: Commands, dt_s: float, out: TorqueOutput) -> None:
-        """One control cycle; fills `out` (finite, within ±torque_limit_nm, fault bits)."""
+    def update(self, meas: Measurements, cmd: Commands, dt_s: float, out: TorqueOutput,
+               accel_valid: bool = True) -> None:
+        """One control cycle; fills `out` (finite, within ±torque_limit_nm, fault bits).
+        ``accel_valid`` False: the IMU sample is a prediction (no accelerometer pull)."""
         if not (
             meas.all_finite()
             and math.isfinite(cmd.speed_cmd_m_s)
@@ -174,7 +176,7 @@ class ControlStep:
             return
         c = self.config
         est = self.estimator
-        est.update(meas, dt_s)
+        est.update(meas, dt_s, accel_valid)
         self.cycles += 1
         if self.fallen or abs(est.pitch_rad) > c.fall_limit_rad:
             self.fallen = True

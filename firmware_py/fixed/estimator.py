@@ -68,8 +68,9 @@ class FixedStateEstimator:
         self._last_rate = 0
 
     def update(self, gyro_x: int, gyro_y: int, gyro_z: int, accel_x: int, accel_z: int,
-               left_rate: int, right_rate: int, dt: int) -> None:
-        """Advance by one sample; every argument in Q8.24 (rad/s, m/s², s), dt > 0."""
+               left_rate: int, right_rate: int, dt: int, accel_valid: bool = True) -> None:
+        """Advance by one sample; every argument in Q8.24 (rad/s, m/s², s), dt > 0.
+        ``accel_valid`` False: the accelerometer does not pull the tilt (float twin)."""
         rate = gyro_y
         speed = add(mul24(add(left_rate, right_rate), self.half_radius), mul24(rate, self.radius))
         if not self.initialised:
@@ -95,7 +96,7 @@ class FixedStateEstimator:
         fz = sub(accel_z, sub(sub(mul24(a, s), mul24(rate_sq, self.mount_z)),
                               mul24(wdot, self.mount_x)))
         th_acc = atan2_24(-fx, fz)
-        k = div(dt, add(self.tau_tilt, dt), FRAC24)
+        k = div(dt, add(self.tau_tilt, dt), FRAC24) if accel_valid else 0
         th_pred = add(th, mul24(rate, dt))
         self.pitch = add(th_pred, mul24(sub(th_acc, th_pred), k))
         self.pitch_rate = rate

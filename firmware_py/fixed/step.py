@@ -159,11 +159,11 @@ class FixedControlStep:
         self.fallen = False
         self.cycles = 0
 
-    def _estimate(self, m: Measurements, dt: int) -> None:
+    def _estimate(self, m: Measurements, dt: int, accel_valid: bool = True) -> None:
         self.estimator.update(
             _q24(m.gyro_x_rad_s), _q24(m.gyro_y_rad_s), _q24(m.gyro_z_rad_s),
             _q24(m.accel_x_m_s2), _q24(m.accel_z_m_s2),
-            _q24(m.left_rel_rate_rad_s), _q24(m.right_rel_rate_rad_s), dt,
+            _q24(m.left_rel_rate_rad_s), _q24(m.right_rel_rate_rad_s), dt, accel_valid,
         )
 
     def observe(self, meas: Measurements, dt_s: float) -> None:
@@ -211,8 +211,10 @@ class FixedControlStep:
         out.torque_right_nm = 0.0
         out.fault = fault
 
-    def update(self, meas: Measurements, cmd: Commands, dt_s: float, out: TorqueOutput) -> None:
-        """One control cycle; fills `out` (finite, within ±torque_limit_nm, fault bits)."""
+    def update(self, meas: Measurements, cmd: Commands, dt_s: float, out: TorqueOutput,
+               accel_valid: bool = True) -> None:
+        """One control cycle; fills `out` (finite, within ±torque_limit_nm, fault bits).
+        ``accel_valid`` False: the IMU sample is a prediction (no accelerometer pull)."""
         isf = math.isfinite
         if not (meas.all_finite() and isf(cmd.speed_cmd_m_s) and isf(cmd.yaw_ref_rad)
                 and isf(dt_s) and dt_s > 0.0):
@@ -225,7 +227,7 @@ class FixedControlStep:
             self._zero(out, self.fault)
             return
         est = self.estimator
-        self._estimate(meas, dt)
+        self._estimate(meas, dt, accel_valid)
         self.cycles += 1
         pitch = est.pitch
         if self.fallen or pitch > self.fall_limit or pitch < -self.fall_limit:

@@ -1,0 +1,69 @@
+"""Ride-through, bus level: fig3 riding, both apps in lockstep with the emulator's fault injector
+(tests/lockstep_rig.py), one cycle per SIM_SYNC. The issue-16 bars for timing faults: no torque
+cut, max |pitch| within 1° of the same run without the fault, every torque finite and within
+±50 N·m; a long IMU gap ends in DEGRADED, still balancing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from lockstep_rig import RunResult, run_lockstep
+
+from firmware_py.safety import LifeState
+
+DURATION_S = 2.6
+START_S = 1.5  # riding, accelerating towards 0.8 m/s
+
+
+@pytest.fixture(scope="module")
+def baseline() -> RunResult:
+    return run_lockstep(duration_s=DURATION_S)
+
+
+def _check_balanced(run: RunResult, baseline: RunResult) -> None:
+    assert np.all(np.isfinite(run.torque_nm)) and np.max(np.abs(run.torque_nm)) <= 50.0
+    assert run.max_abs_pitch_deg <= baseline.max_abs_pitch_deg + 1.0
+    assert abs(run.speed_m_s[-1] - baseline.speed_m_s[-1]) < 0.1
+
+
+@pytest.mark.parametrize("fault", [
+    f"gap:target=imu,start_s={START_S},duration_s=0.1",
+    f"gap:target=encoders,start_s={START_S},duration_s=0.1",
+    f"gap:target=sensors,start_s={START_S},duration_s=0.1",
+    f"gap:target=imu,start_s={START_S},duration_s=0.2",
+    "loss:target=imu,start_s=0.5,duration_s=2.0,magnitude=20,per=sample,seed=4",
+    f"corrupt:target=imu,start_s={START_S},magnitude=10",
+    "jitter:target=sensors,start_s=1.0,duration_s=1.0,magnitude=3,seed=2",
+    "reorder:target=imu,start_s=1.0,duration_s=1.0,magnitude=3,seed=5",
+    "duplicate:target=all,start_s=1.0,duration_s=1.0",
+    f"freeze:target=imu,start_s={START_S},duration_s=0.05",
+])
+def test_timing_faults_are_ridden_through(fault: str, baseline: RunResult) -> None:
+    run = run_lockstep(faults=(fault,), duration_s=DURATION_S)
+    assert run.states_seen() == {"RUNNING"}, fault  # no torque cut, no degradation
+    assert run.ctrl.safety.fault == 0
+    _check_balanced(run, baseline)
+
+
+def test_prediction_is_counted_and_timing_apart_from_errors(baseline: RunResult) -> None:
+    run = run_lockstep(faults=(f"gap:target=imu,start_s={START_S},duration_s=0.1",
+                               "duplicate:target=imu,start_s=1.0,duration_s=0.2"),
+                       duration_s=DURATION_S)
+    assert run.ctrl.predicted_cycles >= 50
+    assert run.ctrl.imu.duplicate > 0 and run.ctrl.imu.errors_total == 0
+
+
+def test_fixed_backend_rides_through_the_same_gap(baseline: RunResult) -> None:
+    run = run_lockstep(faults=(f"gap:target=sensors,start_s={START_S},duration_s=0.1",),
+                       duration_s=DURATION_S, backend="fixed")
+    assert run.states_seen() == {"RUNNING"}
+    _check_balanced(run, baseline)
+
+
+def test_imu_gap_beyond_its_interval_is_degraded_and_still_balanced() -> None:
+    run = run_lockstep(faults=(f"gap:target=imu,start_s={START_S},duration_s=0.5",),
+                       duration_s=3.0)
+    assert run.states_seen() == {"RUNNING", "DEGRADED"}
+    assert run.ctrl.safety.state == LifeState.DEGRADED
+    assert run.max_abs_pitch_deg < 15.0  # upright (fall limit 30°)
+    assert np.all(np.isfinite(run.torque_nm)) and np.max(np.abs(run.torque_nm)) <= 50.0
