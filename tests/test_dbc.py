@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from etwrv_can.codec import Codec
 from etwrv_can.dbc import dbc_path, load_database
 from firmware_py import signals
+from firmware_py.safety import LifeState
 
 REFERENCE = (Path(__file__).resolve().parents[2] / "shared" / "reference"
              / "odrive-cansimple-0.5.6.dbc")
@@ -149,7 +150,9 @@ def test_value_tables_present() -> None:
 def test_status_values_match_firmware_signals() -> None:
     st_msg = DB.get_message_by_name("CTRL_STATUS")
     states = _choices("CTRL_STATUS", "STATE")
-    assert states == {0: "INIT", 1: "ARMING", 2: "RUNNING", 3: "SAFE", 4: "FAULT", 5: "STOPPING"}
+    assert states == {0: "INIT", 1: "ARMING", 2: "RUNNING", 3: "SAFE", 4: "FAULT", 5: "STOPPING",
+                      6: "DEGRADED"}
+    assert states == {int(s): s.name for s in LifeState}
     faults = _choices("CTRL_STATUS", "FAULT_CODE")
     ours = {getattr(signals, n): n.removeprefix("FAULT_") for n in dir(signals)
             if n.startswith("FAULT_")}
