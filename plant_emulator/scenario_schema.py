@@ -13,6 +13,7 @@ adds the file name.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import itertools
 import math
 from collections.abc import Mapping
@@ -159,8 +160,10 @@ class Section:
         allowed = (*self.allowed(table.get("kind")), *tables)
         for name in table:
             if name not in allowed:
+                close = difflib.get_close_matches(name, allowed, n=1)
+                hint = f"did you mean {close[0]}? " if close else ""
                 raise KeyPathError(f"{where}{name}",
-                                 f"unknown key (allowed here: {', '.join(allowed)})")
+                                   f"unknown key ({hint}allowed here: {', '.join(allowed)})")
         out: dict[str, Any] = {"kind": table["kind"]} if self.variants else {}
         for key in keys:
             if key.name in table:

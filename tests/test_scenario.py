@@ -104,7 +104,7 @@ def _bad(tmp_path: Path, text: str) -> str:
     ("edit", "key_path", "must_say"),
     [
         ((MINIMAL.replace("[plant]", "[plant]\nload_mas_kg = 20.0"), "plant.load_mas_kg",
-          ("unknown key", "load_mass_kg", "chassis_mass_kg"))),
+          ("unknown key (did you mean load_mass_kg?", "chassis_mass_kg"))),
         ((MINIMAL.replace("[plant]\n", ""), "plant", ("missing table [plant]", "required"))),
         ((MINIMAL.replace("[initial]\n", ""), "initial", ("missing table [initial]",))),
         ((MINIMAL.split("[speed_cmd]")[0], "speed_cmd", ("missing table [speed_cmd]",))),
