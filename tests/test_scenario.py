@@ -240,3 +240,18 @@ def test_shipped_files_are_complete_documents() -> None:
         del broken["speed_cmd"]
         with pytest.raises(ScenarioError, match="speed_cmd"):
             from_document(broken, source=name)
+
+
+def test_faults_round_trip_and_errors_name_the_file(tmp_path: Path) -> None:
+    """[[faults]] (contract 2): parsed by plant_emulator.faults, written back by to_document(),
+    and its errors carry the file name and the key path."""
+    pytest.importorskip("plant_emulator.faults", reason="fault injection not in this tree")
+    text = MINIMAL + ('[[faults]]\nkind = "gap"\ntarget = "imu"\nstart_s = 1.0\n'
+                      'duration_s = 0.1\n')
+    path = tmp_path / "faulty.toml"
+    path.write_text(text)
+    s = load_scenario(path)
+    assert len(s.faults) == 1 and s.faults[0].kind == "gap"
+    assert load_scenario(_write_json(tmp_path, s.to_document())) == s
+    message = _bad(tmp_path, text.replace("duration_s = 0.1", "duration_s = -1.0"))
+    assert message.split(": ")[1] == "faults[0].duration_s", message
