@@ -235,10 +235,11 @@ def run_benchmarks(realtime_s: float = 60.0, scale: float = 1.0,
     codec = bench_codec(scale)
     say("lockstep fig4 over the default bus, and the raw echo")
     lockstep, lock_details = bench_lockstep(max(200, int(2000 * scale)))
-    say(f"real time at {RATE_HZ:g} Hz: naive loop {realtime_s:g} s, then ours {realtime_s:g} s")
+    say(f"real time at {RATE_HZ:g} Hz: naive loop {realtime_s:g} s, then ours {realtime_s:g} s"
+        " periodic and sample-triggered")
     rt = bench_realtime(realtime_s)
     realtime = {k: rt[k] for k in ("rate_hz", "deadline_miss_rate", "jitter_us", "latency_us",
-                                   "naive_jitter_us")}
+                                   "sample_trigger_latency_us", "naive_jitter_us")}
     summary: dict[str, Any] = {
         "native_modules": native,
         "step_us": steps,

@@ -7,8 +7,10 @@ the IMU do in real-time mode:
 * frames are decoded by the compiled codec as they arrive (IMU TX3 completes a sample and
   timestamps it); each cycle converts the newest sample to Measurements, runs the control step
   and encodes and sends both Set_Input_Torque frames;
-* **ours**: firmware_py.loop.FixedStepLoop, timer trigger (absolute deadlines, frames received
-  while waiting, missed cycles skipped), with the firmware's real-time set-up
+* **ours**: firmware_py.loop.FixedStepLoop, periodic timer (absolute deadlines, frames received
+  while waiting, missed cycles skipped), then the same loop sample-triggered (the firmware's
+  timer trigger: the cycle starts when TX3 completes the sample, the timer is the deadline;
+  ``sample_trigger_latency_us``), both with the firmware's real-time set-up
   (apply_realtime_setup: SCHED_FIFO, mlockall, timer slack, where permitted) and the GC
   frozen; **naive**: receive what is there, work, ``time.sleep(period)``, as
   moteus' examples/multiservo.py does, with no set-up.
@@ -144,7 +146,8 @@ def _run_naive(work: BenchCycle, duration_s: float) -> None:
         time.sleep(work.period_s)
 
 
-def _run_ours(work: BenchCycle, duration_s: float) -> dict[str, Any]:
+def _run_ours(work: BenchCycle, duration_s: float, sample_triggered: bool = False
+              ) -> dict[str, Any]:
     clock = time.monotonic
     end = clock() + duration_s
     loop: FixedStepLoop
@@ -154,12 +157,15 @@ def _run_ours(work: BenchCycle, duration_s: float) -> dict[str, Any]:
         if now_s >= end:
             loop.request_stop()
 
-    loop = FixedStepLoop(work.bus.recv, work.on_frame, on_cycle, work.period_s)
+    loop = FixedStepLoop(work.bus.recv, work.on_frame, on_cycle, work.period_s,
+                         sample_ready=lambda: work.sample_s >= 0.0,
+                         sample_triggered=sample_triggered)
     stats = loop.run()
     scheduled = stats.cycles + stats.missed_cycles
     misses = stats.late_wakeups + stats.missed_cycles
     return {"deadline_miss_rate": misses / scheduled if scheduled else math.nan,
             "cycles": stats.cycles, "missed_cycles": stats.missed_cycles,
+            "sample_cycles": stats.sample_cycles,
             "late_wakeups": stats.late_wakeups}
 
 
@@ -183,6 +189,8 @@ def realtime_benchmark(duration_s: float, rate_hz: float = 500.0,
             denied = apply_realtime_setup()
             ours = BenchCycle(bus, period, max_cycles, backend)
             counts = _run_ours(ours, duration_s)
+            sampled = BenchCycle(bus, period, max_cycles, backend)
+            sampled_counts = _run_ours(sampled, duration_s, sample_triggered=True)
         finally:
             stop_helper(helper, bus)
     finally:
@@ -199,6 +207,10 @@ def realtime_benchmark(duration_s: float, rate_hz: float = 500.0,
         "cycles": counts["cycles"],
         "missed_cycles": counts["missed_cycles"],
         "late_wakeups": counts["late_wakeups"],
+        # The firmware's trigger: the cycle starts on the sample, the timer is the deadline.
+        "sample_trigger_latency_us": sampled.latency_us(),
+        "sample_trigger_deadline_cycles": sampled_counts["cycles"] - int(
+            sampled_counts["sample_cycles"]),
         "realtime_not_permitted": denied,
     }
 

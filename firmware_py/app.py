@@ -13,6 +13,12 @@ One cycle (``ControllerApp.on_cycle``), real-time safe (nothing of ours allocate
    one that did, end with CTRL_STATUS (CYCLE_CNT = the cycle): the lockstep emulator's
    acknowledgement that its sample has been used (frames after it belong to the next sample).
 
+Triggers: ``timer`` starts a cycle when the complete sample (IMU and both encoders) arrives, the
+timer being the deadline (no sample by then: a predicted cycle); ``sync`` (lockstep) runs one
+cycle per SIM_SYNC marker, whatever frames of that sample arrived (before the first marker:
+per complete sample), and a missing marker for ``sync_timeout_s`` of wall time means the
+emulator is gone (SAFE).
+
 Time: with the ``timer`` trigger the adapters see ``time.monotonic``; with ``sync`` (lockstep,
 the emulator is the clock) they see the sample clock ``cycles × period``, so heartbeat and rider
 timeouts are in simulated time and a lockstep run is deterministic.
@@ -90,6 +96,9 @@ class AppConfig:
     exit_grace_s: float = 0.05
     max_runtime_s: float | None = None
     record_trace: bool = True
+    # Timer trigger: the cycle starts when the complete sample arrives, the timer is only the
+    # deadline (False: the cycle runs at the deadline only, the periodic timer).
+    sample_triggered: bool = True
 
     def __post_init__(self) -> None:
         if not (10.0 <= self.rate_hz <= 10000.0):
@@ -134,6 +143,7 @@ class ControllerApp:
             recv=bus.recv, on_frame=self.on_frame, on_cycle=self.on_cycle,
             period_s=self.period_s, trigger=config.trigger, sample_ready=self.sample_ready,
             sync_timeout_s=config.sync_timeout_s, on_wait=self.announce,
+            sample_triggered=config.trigger == TRIGGER_TIMER and config.sample_triggered,
         )
         self.predictor = SamplePredictor(config.control, self.period_s)
         # Sample bookkeeping (sequence numbers seen, time of the newest valid sample).

@@ -13,6 +13,13 @@ With the ``timer`` trigger the loop keeps its own clock: deadlines are absolute 
 periods those cycles are skipped (counted as missed) instead of run back to back. An overrun is
 logged at most once a second.
 
+Sample-triggered timer (``sample_triggered``, what the controller runs): the sensor is the
+clock. While waiting for the deadline, a cycle starts as soon as ``sample_ready()`` turns true
+(after the frames already queued are taken, so that the newest sample is used and a queue left
+by a stall is never replayed); the next deadline is then ``deadline_margin`` periods beyond one
+period after that cycle. No sample by the deadline: the cycle runs anyway (the application
+runs it on a prediction) and the deadlines continue on the period from there.
+
 With the ``sync`` trigger one cycle runs per complete sensor sample (``sample_ready()`` turns
 true); this is the lockstep mode, where the emulator is the clock. If no complete sample arrives
 within ``sync_timeout_s`` of wall time, a cycle runs anyway (``sample_ready`` false) so that the
@@ -101,6 +108,7 @@ class LoopStats:
         "max_lateness_s",
         "missed_cycles",
         "overruns",
+        "sample_cycles",
         "sync_timeouts",
     )
 
@@ -110,6 +118,7 @@ class LoopStats:
         self.missed_cycles = 0
         self.overruns = 0
         self.sync_timeouts = 0
+        self.sample_cycles = 0  # sample-triggered timer: cycles started by a sample
         self.max_lateness_s = 0.0
 
     def as_dict(self) -> dict[str, float]:
@@ -135,13 +144,17 @@ class FixedStepLoop:
         freeze_gc: bool = True,
         on_wait: Callable[[float], None] | None = None,
         wait_interval_s: float = 0.1,
+        sample_triggered: bool = False,
+        deadline_margin: float = 0.5,
     ) -> None:
         if not (period_s > 0.0 and period_s < 10.0):
             raise ValueError(f"period_s must be in (0, 10) s, got {period_s!r}")
         if trigger not in TRIGGERS:
             raise ValueError(f"trigger must be one of {TRIGGERS}, got {trigger!r}")
-        if trigger == TRIGGER_SYNC and sample_ready is None:
-            raise ValueError("the sync trigger needs sample_ready()")
+        if (trigger == TRIGGER_SYNC or sample_triggered) and sample_ready is None:
+            raise ValueError("the sync trigger and the sample-triggered timer need sample_ready()")
+        if not 0.0 <= deadline_margin <= 10.0:
+            raise ValueError(f"deadline_margin must be in [0, 10] periods, got {deadline_margin!r}")
         if not sync_timeout_s > 0.0:
             raise ValueError(f"sync_timeout_s must be > 0, got {sync_timeout_s!r}")
         if not wait_interval_s > 0.0:
@@ -163,6 +176,8 @@ class FixedStepLoop:
         self._overrun_log_interval_s = float(overrun_log_interval_s)
         self._last_overrun_log_s = -1e30
         self._freeze_gc = freeze_gc
+        self.sample_triggered = bool(sample_triggered)
+        self.deadline_margin = float(deadline_margin)
         self.stats = LoopStats()
         self._stop = False
 
@@ -175,8 +190,9 @@ class FixedStepLoop:
         """True once a stop was requested."""
         return self._stop
 
-    def _drain_until(self, deadline_s: float) -> None:
-        """Hand every frame received before ``deadline_s`` to ``on_frame`` (blocking in recv).
+    def _drain_until(self, deadline_s: float) -> bool:
+        """Hand every frame received before ``deadline_s`` to ``on_frame`` (blocking in recv);
+        True when the sample-triggered timer saw a complete sample first.
 
         When the deadline has already passed (a late wake-up), the frames already queued are
         still taken (``recv(0)``) so that the cycle uses the newest sample.
@@ -184,32 +200,55 @@ class FixedStepLoop:
         clock = self._clock
         recv = self._recv
         on_frame = self._on_frame
+        ready = self._sample_ready if self.sample_triggered else None
         while not self._stop:
             remaining = deadline_s - clock()
             frame = recv(remaining if remaining > 0.0 else 0.0)
             if frame is not None:
                 on_frame(frame, clock())
+                if ready is not None and ready():
+                    self._take_queued()
+                    return True
             elif clock() >= deadline_s:
+                return False
+        return False
+
+    def _take_queued(self, limit: int = 256) -> None:
+        """Take what is already queued (recv(0)), at most ``limit`` frames: the newest wins."""
+        recv = self._recv
+        on_frame = self._on_frame
+        clock = self._clock
+        for _ in range(limit):
+            frame = recv(0.0)
+            if frame is None:
                 return
+            on_frame(frame, clock())
 
     def _run_timer(self) -> None:
         clock = self._clock
         period = self.period_s
         stats = self.stats
         next_deadline = clock() + period
+        anchor = period * (1.0 + self.deadline_margin)
         while not self._stop:
-            self._drain_until(next_deadline)
+            by_sample = self._drain_until(next_deadline)
             if self._stop:
                 return
             wake = clock()
-            lateness = wake - next_deadline
-            if lateness > self.late_threshold_s:
-                stats.late_wakeups += 1
-            if lateness > stats.max_lateness_s:
-                stats.max_lateness_s = lateness
+            lateness = wake - next_deadline  # negative for a sample-triggered cycle
+            if by_sample:
+                stats.sample_cycles += 1
+            else:
+                if lateness > self.late_threshold_s:
+                    stats.late_wakeups += 1
+                if lateness > stats.max_lateness_s:
+                    stats.max_lateness_s = lateness
             self._on_cycle(wake, stats.cycles)
             stats.cycles += 1
-            next_deadline += period
+            if by_sample:
+                next_deadline = wake + anchor
+            else:
+                next_deadline += period
             done = clock()
             if done >= next_deadline:
                 # The work overran: skip the cycles whose deadlines already passed.
@@ -223,7 +262,7 @@ class FixedStepLoop:
                         "overrun: cycle %d woke %.2f ms late and took %.2f ms (period %.2f ms);"
                         " %d cycles missed so far",
                         stats.cycles - 1,
-                        lateness * 1e3,
+                        max(lateness, 0.0) * 1e3,
                         (done - wake) * 1e3,
                         period * 1e3,
                         stats.missed_cycles,

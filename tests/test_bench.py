@@ -35,6 +35,7 @@ KEYS: dict[str, Any] = {
     "lockstep": {"cycles_per_s", "x_realtime", "ratio_to_echo"},
     "realtime": {"rate_hz": None, "deadline_miss_rate": None,
                  "jitter_us": {"p50", "p99", "p999"}, "latency_us": {"p50", "p99"},
+                 "sample_trigger_latency_us": {"p50", "p99"},
                  "naive_jitter_us": {"p50", "p99", "p999"}},
     "bus_load": {"500k", "1M"},
 }
@@ -87,7 +88,8 @@ def test_bench_json_shape_and_sanity() -> None:
     for key in ("jitter_us", "naive_jitter_us"):
         j = rt[key]
         assert 0.0 <= j["p50"] <= j["p99"] <= j["p999"]
-    assert 0.0 < rt["latency_us"]["p50"] <= rt["latency_us"]["p99"]
+    for key in ("latency_us", "sample_trigger_latency_us"):
+        assert 0.0 < rt[key]["p50"] <= rt[key]["p99"]
     assert 0.0 < result["bus_load"]["1M"] < result["bus_load"]["500k"]
     assert result["bus_load"]["500k"] == pytest.approx(2 * result["bus_load"]["1M"])
 

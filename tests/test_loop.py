@@ -280,3 +280,74 @@ def test_realtime_setup_reports_refusals_and_never_raises(
         denied = apply_realtime_setup(priority=0, lock_memory=False, timer_slack_ns=50_000)
     assert isinstance(denied, list)
     assert any("real-time set-up" in r.getMessage() for r in caplog.records)
+
+
+def make_sample_loop(clock: SimClock, bus: FakeBus, n_cycles: int, stall_at: int = -1,
+                     stall_s: float = 0.0) -> tuple[FixedStepLoop, list[tuple[float, int]]]:
+    """A sample-triggered 500 Hz loop; a frame is a sample counter (int), complete at once."""
+    cycles: list[tuple[float, int]] = []
+    newest = {"seen": -1, "used": -1}
+    holder: dict[str, FixedStepLoop] = {}
+
+    def on_frame(frame: object, now_s: float) -> None:
+        assert isinstance(frame, int)
+        newest["seen"] = max(newest["seen"], frame)
+
+    def on_cycle(now_s: float, cycle: int) -> None:
+        cycles.append((now_s, newest["seen"] if newest["seen"] != newest["used"] else -1))
+        newest["used"] = newest["seen"]
+        if cycle == stall_at:
+            clock.now_s += stall_s  # the controller itself is late (descheduled)
+        if cycle + 1 >= n_cycles:
+            holder["loop"].request_stop()
+
+    loop = FixedStepLoop(
+        recv=bus.recv, on_frame=on_frame, on_cycle=on_cycle, period_s=0.002,
+        trigger=TRIGGER_TIMER, sample_ready=lambda: newest["seen"] != newest["used"],
+        sample_triggered=True, clock=clock, freeze_gc=False,
+    )
+    holder["loop"] = loop
+    return loop, cycles
+
+
+def test_sample_triggered_cycle_starts_on_the_sample_not_the_deadline() -> None:
+    clock = SimClock()
+    # Samples every 2 ms, 0.7 ms after the loop's own grid would put its deadlines.
+    frames = [(100.0007 + 0.002 * k, k) for k in range(50)]
+    bus = FakeBus(clock, frames)
+    loop, cycles = make_sample_loop(clock, bus, 40)
+    stats = loop.run()
+    for (t, k), (ft, fk) in zip(cycles, frames, strict=False):
+        assert k == fk and t == pytest.approx(ft)  # the cycle starts at the arrival
+    assert stats.sample_cycles == 40 and stats.late_wakeups == 0
+
+
+def test_missing_sample_gives_a_deadline_cycle_then_the_sensor_is_the_clock_again() -> None:
+    clock = SimClock()
+    frames = [(100.001 + 0.002 * k, k) for k in range(30) if k not in (10, 11, 12)]
+    bus = FakeBus(clock, frames)
+    loop, cycles = make_sample_loop(clock, bus, 30)
+    loop.run()
+    ks = [k for _, k in cycles]
+    i = ks.index(9)
+    # After sample 9 (t9): a predicted cycle at t9 + 3 ms (1.5 periods), then one per period
+    # until sample 13 arrives, which starts its own cycle at once.
+    t9 = cycles[i][0]
+    assert ks[i + 1] == -1 and cycles[i + 1][0] == pytest.approx(t9 + 0.003)
+    assert ks[i + 2] == -1 and cycles[i + 2][0] == pytest.approx(t9 + 0.005)
+    assert 13 in ks[i + 3: i + 5]
+    j = ks.index(13)
+    assert cycles[j][0] == pytest.approx(100.001 + 0.002 * 13)
+    assert ks[j:] == list(range(13, 13 + len(ks) - j))
+
+
+def test_after_a_stall_the_newest_sample_is_used_and_the_queue_not_replayed() -> None:
+    clock = SimClock()
+    frames = [(100.001 + 0.002 * k, k) for k in range(80)]
+    bus = FakeBus(clock, frames)
+    loop, cycles = make_sample_loop(clock, bus, 30, stall_at=5, stall_s=0.05)
+    loop.run()
+    ks = [k for _, k in cycles]
+    assert ks[:6] == [0, 1, 2, 3, 4, 5]
+    # 50 ms later 25 samples wait in the queue: one cycle on the newest of them, not 25.
+    assert ks[6] == 30 and ks[7] == 31
