@@ -26,7 +26,6 @@ at the scenario's initial state with the sample of that very step.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import os
@@ -41,11 +40,9 @@ import can
 from etwrv_can.codec import Codec
 from etwrv_can.link import CTRL_STATUS_ID, DRIVE_TO_HOST
 from etwrv_can.odrive import AxisState, Cmd
-from plant_emulator.dynamics import Vehicle
 from plant_emulator.fault_injector import FaultInjector
 from plant_emulator.faults import FaultSpec
 from plant_emulator.imu_tx import ImuTx
-from plant_emulator.linearize import paper_disturbance_to_physical
 from plant_emulator.plant_sim import TRACE_COLUMNS, PlantSim
 from plant_emulator.rider_tx import RiderTx, TruthTx
 from plant_emulator.scenario import Scenario
@@ -114,7 +111,6 @@ class EmulatorApp:
         self._sync = codec.frame("SIM_SYNC")  # contract 1: the lockstep sample marker
         self.rx_errors = 0  # frames the interface could not deliver (malformed datagrams)
         self._dead = [False, False]
-        self._push_nm = 0.0
         self.injector: FaultInjector | None = None
         if any(f.in_emulator for f in faults):
             self.injector = FaultInjector(
@@ -196,30 +192,12 @@ class EmulatorApp:
             self.fail_axis(side, 0)
 
     def set_push_nm(self, pitch_moment_nm: float) -> None:
-        """push: an extra pitch moment on top of the scenario's disturbance."""
-        self._push_nm = pitch_moment_nm
-        self._apply_disturbance()
+        """push: an extra pitch moment on top of the scenario's disturbance (0 ends it)."""
+        self.sim.set_pitch_moment_nm(pitch_moment_nm)
 
     def add_load_kg(self, mass_kg: float) -> None:
-        """load: a new plant with the extra mass, same state (the mass moves with it)."""
-        sim = self.sim
-        params = dataclasses.replace(
-            sim.vehicle_params, load_mass_kg=sim.vehicle_params.load_mass_kg + mass_kg)
-        vehicle = Vehicle(params)
-        vehicle.state[:] = sim.vehicle.state
-        vehicle.fallen = sim.vehicle.fallen
-        sim.vehicle, sim.vehicle_params = vehicle, params
-        self._apply_disturbance()
-
-    def _apply_disturbance(self) -> None:
-        # PlantSim re-sets its disturbance only when the scenario's changes (its cache
-        # _last_dist): set the sum here and mark it current; a later change of the
-        # scenario's disturbance re-sets it without the push (push windows are short).
-        sim = self.sim
-        dist = self.plan.disturbance_paper(sim.t_s) if sim.released else (0.0, 0.0, 0.0)
-        left, right, chassis = paper_disturbance_to_physical(sim.vehicle_params, *dist)
-        sim.vehicle.set_disturbance(left, right, chassis + self._push_nm)
-        sim._last_dist = dist
+        """load: mass added to the chassis now (the plant keeps its state)."""
+        self.sim.add_load_kg(mass_kg)
 
     def on_frame(self, msg: can.Message) -> None:
         """Take one received frame: a command to an axis, or the controller's CTRL_STATUS."""
