@@ -47,10 +47,13 @@ from firmware_py.rider_reader import RiderReader
 from firmware_py.safety import LifeState, SafetyConfig, SafetyMonitor, saturate_torque_nm
 from firmware_py.signals import (
     FAULT_FALL,
+    FAULT_IMPLAUSIBLE,
+    FAULT_INTERNAL,
     FAULT_NONE,
     FAULT_NONFINITE_INPUT,
     FAULT_NONFINITE_OUTPUT,
     FAULT_PREDICTED,
+    FAULT_RX_ERROR,
     FAULT_TIMING,
     Commands,
     Measurements,
@@ -139,8 +142,12 @@ class ControllerApp:
         self.torque_limit_nm = min(config.safety.torque_limit_nm, config.control.torque_limit_nm)
         self._status = StatusTx(codec)
         self._status_every = max(1, round(config.rate_hz / config.status_rate_hz))
+        self.rx_errors = 0  # exceptions from bus.recv (counted; the loop goes on)
+        self._rx_errors_seen = 0
+        self._rx_log_s = -math.inf
+        self._implausible_seen = 0
         self.loop = FixedStepLoop(
-            recv=bus.recv, on_frame=self.on_frame, on_cycle=self.on_cycle,
+            recv=self._recv, on_frame=self.on_frame, on_cycle=self.on_cycle,
             period_s=self.period_s, trigger=config.trigger, sample_ready=self.sample_ready,
             sync_timeout_s=config.sync_timeout_s, on_wait=self.announce,
             sample_triggered=config.trigger == TRIGGER_TIMER and config.sample_triggered,
@@ -178,6 +185,27 @@ class ControllerApp:
         self._row = 0
 
     # ------------------------------------------------------------------ receive
+    def _recv(self, timeout_s: float) -> can.Message | None:
+        """``bus.recv`` that never raises: an interface exception (e.g. a malformed datagram)
+        is counted in ``rx_errors``, logged at most once a second, and the loop goes on."""
+        try:
+            return self.bus.recv(timeout_s)
+        except Exception as exc:  # the interface's own failure, whatever its type
+            self.rx_errors += 1
+            now = time.monotonic()
+            if now - self._rx_log_s >= 1.0:
+                self._rx_log_s = now
+                LOG.warning("receive failed (%d so far), going on: %s: %s", self.rx_errors,
+                            exc.__class__.__name__, exc)
+            return None
+
+    def implausible_total(self) -> int:
+        """Measurements dropped by a plausibility check, all sources (real-time safe)."""
+        left, right = self.left, self.right
+        return (self.imu.implausible + left.implausible + right.implausible
+                + left.rx_nonfinite + right.rx_nonfinite + left.hb_implausible
+                + right.hb_implausible)
+
     def _now(self, mono_s: float) -> float:
         return self._virtual_s if self.sync else mono_s
 
@@ -277,6 +305,13 @@ class ControllerApp:
         if timing != self._timing_seen:
             self._timing_seen = timing
             status |= FAULT_TIMING
+        implausible = self.implausible_total()
+        if implausible != self._implausible_seen:
+            self._implausible_seen = implausible
+            status |= FAULT_IMPLAUSIBLE
+        if self.rx_errors != self._rx_errors_seen:
+            self._rx_errors_seen = self.rx_errors
+            status |= FAULT_RX_ERROR
         if safety.torque_allowed:
             predictor = self.predictor
             imu_lost = imu_age > self.config.safety.imu_ride_through_s
@@ -395,6 +430,11 @@ class ControllerApp:
         self._start_mono_s = time.monotonic()
         try:
             self.loop.run()
+        except Exception:
+            # The controller itself failed: say so on the bus (FAULT, INTERNAL) and in the log.
+            LOG.exception("controller failed at cycle %d; torque 0 and IDLE follow",
+                          self.loop.stats.cycles)
+            self.safety.trip(FAULT_INTERNAL, self.loop.stats.cycles, to_fault=True)
         finally:
             if not self.shutdown_done:
                 now = self._now(time.monotonic())
@@ -429,6 +469,15 @@ class ControllerApp:
             },
             "imu_rejected": int(self.imu.errors_total),
             "imu_rejections": self.imu.rejections(),
+            "imu_timing": self.imu.timing(),
+            "predicted_cycles": int(self.predicted_cycles),
+            "implausible": {
+                "imu": int(self.imu.implausible),
+                **{f"{c.config.side}_{name}": int(getattr(c, name))
+                   for c in (self.left, self.right)
+                   for name in ("implausible", "rx_nonfinite", "hb_implausible")},
+            },
+            "rx_errors": int(self.rx_errors),
             "rider_rejections": self.rider.rejections(),
             "tx_errors": int(self.tx_errors + self.left.tx_errors + self.right.tx_errors),
         }

@@ -16,7 +16,11 @@ assembled sample pushed out by a newer one), ``skewed`` (a complete sample whose
 more than ``max_skew_s`` apart: still used, its values belong together). Only a complete sample
 newer than the last one reaches ``Measurements`` (rad/s, m/s², ISO 8855 axes exactly as on the
 bus); ``sample_seq`` then increments and ``sample_stamp_s`` is the arrival time of its last
-frame. Counter jumps are counted as ``missed_samples`` (informational). Remote frames on IMU IDs
+frame. Plausibility: a complete sample whose pitch rate changed faster than
+``max_pitch_accel_rad_s2`` (about 6x what ±50 N·m and gravity can do to the chassis, 31 rad/s²)
+since the last accepted one (+ ``pitch_rate_noise_rad_s``) is dropped as ``implausible`` (a
+missing sample for the ride-through; after ``resync_after`` in a row the next is taken).
+Counter jumps are counted as ``missed_samples`` (informational). Remote frames on IMU IDs
 are counted in ``remote`` and ignored.
 
 Real-time safe after construction: ``on_frame`` allocates nothing of ours.
@@ -44,12 +48,19 @@ class ImuReader:
     """Assembles IMU samples from TX1/TX2/TX3 (see the module docstring)."""
 
     def __init__(self, codec: Codec, meas: Measurements, max_skew_s: float = 0.0015,
-                 counter_window_s: float = 0.008) -> None:
+                 counter_window_s: float = 0.008, max_pitch_accel_rad_s2: float = 200.0,
+                 pitch_rate_noise_rad_s: float = 0.2, resync_after: int = 5) -> None:
         if not (math.isfinite(max_skew_s) and max_skew_s > 0.0):
             raise ValueError(f"max_skew_s must be finite and > 0, got {max_skew_s!r}")
         if not (math.isfinite(counter_window_s) and counter_window_s > 0.0):
             raise ValueError(f"counter_window_s must be finite and > 0, got {counter_window_s!r}")
         self._meas = meas
+        self.max_pitch_accel_rad_s2 = max_pitch_accel_rad_s2
+        self.pitch_rate_noise_rad_s = pitch_rate_noise_rad_s
+        self.resync_after = resync_after
+        self.implausible = 0
+        self._implausible_run = 0
+        self.pitch_rate_rad_s = 0.0  # of the last accepted sample
         self.max_skew_s = max_skew_s
         self.counter_window_s = counter_window_s
         self._fc = (codec.frame("IMU_TX1"), codec.frame("IMU_TX2"), codec.frame("IMU_TX3"))
@@ -187,13 +198,23 @@ class ImuReader:
             self._slot_have[slot] = have
             return
         self._slot_have[slot] = 0
+        rate = self._slot_rate[slot]
+        if self.sample_seq and self._implausible_run < self.resync_after:
+            step = (self.max_pitch_accel_rad_s2 * (now_s - self.sample_stamp_s)
+                    + self.pitch_rate_noise_rad_s)
+            change = rate[2] - self.pitch_rate_rad_s
+            if change > step or change < -step:
+                self.implausible += 1
+                self._implausible_run += 1
+                return
+        self._implausible_run = 0
         if now_s - self._slot_first_s[slot] > self.max_skew_s:
             self.skewed += 1  # late frames, values still of one sample: used
         if last >= 0:
             self.missed_samples += (cnt - last - 1) & 0xF
         self.last_counter = cnt
-        rate = self._slot_rate[slot]
         acc = self._slot_acc[slot]
+        self.pitch_rate_rad_s = rate[2]
         m = self._meas
         m.gyro_z_rad_s = rate[0]
         m.gyro_x_rad_s = rate[1]

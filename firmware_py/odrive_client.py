@@ -14,8 +14,19 @@ Bring-up, a non-blocking state machine stepped by ``poll(now_s)``::
                 the request shows CLOSED_LOOP_CONTROL --> RUNNING
                 heartbeat with an error, or no confirmation within step_timeout_s --> retry
                 (Clear_Errors, configure again), at most `retries` times --> FAILED
-    RUNNING: set_torque() every cycle. Heartbeat with an error or another state --> FAULT bits.
+    RUNNING: set_torque() every cycle. A heartbeat showing another state than CLOSED_LOOP_CONTROL
+             (the drive acted) --> FAULT bits at once; an error while the drive still reports
+             CLOSED_LOOP_CONTROL contradicts itself: counted (``hb_implausible``) and acted on
+             only when the next heartbeat confirms the same error.
     shutdown(): torque 0, Set_Axis_State(IDLE) --> STOPPING --heartbeat IDLE--> STOPPED
+
+Plausibility of the estimates (RUNNING and before): non-finite values are dropped
+(``rx_nonfinite``); a wheel rate beyond ``max_wheel_rate_rad_s`` or changing faster than
+``max_wheel_accel_rad_s2`` (about 5x what ±50 N·m and the falling chassis can do) since the
+last accepted estimate (+ ``wheel_rate_noise_rad_s``) is dropped as ``implausible`` (a missing
+sample for the ride-through); after ``resync_after`` such rejections in a row the rate of
+change is not checked for the next estimate (a real step cannot be rejected for ever; the range
+always is).
 
 What the safety logic reads: ``fault_bits`` (FAULT_DRIVE_ERROR, latched until ``restart``;
 FAULT_HEARTBEAT_LOST, set while no heartbeat came for ``heartbeat_timeout_s``),
@@ -74,6 +85,13 @@ class OdriveClientConfig:
     heartbeat_timeout_s: float = 0.35  # 3.5 heartbeat periods at the 100 ms default
     step_timeout_s: float = 0.5  # per bring-up step before a retry
     retries: int = 3
+    # Estimate plausibility (wheel relative to chassis). Physics: C_θ ≤ 100 N·m accelerates the
+    # vehicle by ≤ B2·100 + |A23|·0.5 ≈ 31 m/s² (155 rad/s² at R = 0.2 m) and the chassis by
+    # ≤ |B4|·100 + A43·0.5 ≈ 31 rad/s²: ~190 rad/s²; a lifted wheel spins up faster, hence 5x.
+    max_wheel_rate_rad_s: float = 150.0  # 30 m/s at R = 0.2 m
+    max_wheel_accel_rad_s2: float = 1000.0
+    wheel_rate_noise_rad_s: float = 1.0
+    resync_after: int = 5
 
     def __post_init__(self) -> None:
         if self.side not in ("left", "right"):
@@ -81,12 +99,16 @@ class OdriveClientConfig:
         if self.direction not in (1, -1):
             raise ValueError(f"direction must be +1 or -1, got {self.direction!r}")
         for name in ("gear_ratio", "torque_constant_nm_per_a", "current_limit_a",
-                     "velocity_limit_turns_s", "heartbeat_timeout_s", "step_timeout_s"):
+                     "velocity_limit_turns_s", "heartbeat_timeout_s", "step_timeout_s",
+                     "max_wheel_rate_rad_s", "max_wheel_accel_rad_s2",
+                     "wheel_rate_noise_rad_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"OdriveClientConfig.{name} must be finite and > 0, got {value!r}")
         if self.retries < 0:
             raise ValueError("retries must be >= 0")
+        if self.resync_after < 1:
+            raise ValueError("resync_after must be >= 1")
 
     @property
     def torque_limit_nm(self) -> float:
@@ -138,6 +160,10 @@ class OdriveClient:
         self.tx_errors = 0
         self.rx_bad_dlc = 0
         self.rx_nonfinite = 0
+        self.implausible = 0  # estimates dropped by the plausibility check
+        self.hb_implausible = 0  # heartbeats with an error while reporting CLOSED_LOOP_CONTROL
+        self._implausible_run = 0
+        self._last_error_hb = 0  # the error word of the previous heartbeat (confirmation)
         self.axis_error = 0
         self.axis_state = AxisState.UNDEFINED
         self.motor_error = 0
@@ -211,9 +237,19 @@ class OdriveClient:
         self.heartbeats += 1
         self.fault_bits &= ~FAULT_HEARTBEAT_LOST
         self._hb_since_step = True
-        bad = (self.axis_error or self.error_flags
-               or self.axis_state != AxisState.CLOSED_LOOP_CONTROL)
-        if bad and self.state == ClientState.RUNNING and not self.fault_bits & FAULT_DRIVE_ERROR:
+        error = self.axis_error | (self.error_flags << 32)
+        confirmed = error != 0 and error == self._last_error_hb
+        self._last_error_hb = error
+        if self.state != ClientState.RUNNING or self.fault_bits & FAULT_DRIVE_ERROR:
+            return
+        if self.axis_state != AxisState.CLOSED_LOOP_CONTROL:
+            acted = True  # the drive left closed loop: it acted, no torque reaches the wheel
+        elif error:
+            self.hb_implausible += 1  # an error while in closed loop: wait for confirmation
+            acted = confirmed
+        else:
+            acted = False
+        if acted:
             self.fault_bits |= FAULT_DRIVE_ERROR  # latched until restart()
             self.request_error_details()
 
@@ -227,8 +263,21 @@ class OdriveClient:
             self.rx_nonfinite += 1
             return
         k = TWO_PI / self._motor_per_wheel
+        rate = vel_turns_s * k
+        cfg = self.config
+        implausible = not -cfg.max_wheel_rate_rad_s <= rate <= cfg.max_wheel_rate_rad_s
+        if self.encoder_seq and self._implausible_run < cfg.resync_after:
+            step = (cfg.max_wheel_accel_rad_s2 * (now_s - self.encoder_stamp_s)
+                    + cfg.wheel_rate_noise_rad_s)
+            change = rate - self.wheel_rel_rate_rad_s
+            implausible = implausible or change > step or change < -step
+        if implausible:
+            self.implausible += 1
+            self._implausible_run += 1
+            return
+        self._implausible_run = 0
         self.wheel_rel_angle_rad = pos_turns * k
-        self.wheel_rel_rate_rad_s = vel_turns_s * k
+        self.wheel_rel_rate_rad_s = rate
         setattr(self._meas, self._angle_slot, self.wheel_rel_angle_rad)
         setattr(self._meas, self._rate_slot, self.wheel_rel_rate_rad_s)
         self.encoder_stamp_s = now_s

@@ -28,6 +28,7 @@ from firmware_py.signals import (
     FAULT_HEARTBEAT_LOST,
     FAULT_IMU_ERRORS,
     FAULT_IMU_TIMEOUT,
+    FAULT_INTERNAL,
     FAULT_NONE,
     FAULT_NONFINITE_INPUT,
     FAULT_NONFINITE_OUTPUT,
@@ -51,7 +52,9 @@ class LifeState(IntEnum):
 
 
 # Bits whose reaction is FAULT (the rest of the torque-off bits give SAFE).
-_FAULT_STATE_BITS = FAULT_NONFINITE_OUTPUT | FAULT_DRIVE_ERROR | FAULT_HEARTBEAT_LOST
+_FAULT_STATE_BITS = (
+    FAULT_NONFINITE_OUTPUT | FAULT_DRIVE_ERROR | FAULT_HEARTBEAT_LOST | FAULT_INTERNAL
+)
 
 
 @dataclass(frozen=True)

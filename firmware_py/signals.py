@@ -28,6 +28,7 @@ FAULT_PREDICTED = 1 << 11  # this cycle ran on a prediction (a sample missing, l
 FAULT_TIMING = 1 << 12  # a timing anomaly (late, skewed, duplicated, counter seen) this cycle
 FAULT_IMPLAUSIBLE = 1 << 13  # an implausible measurement was dropped this cycle
 FAULT_RX_ERROR = 1 << 14  # the bus interface raised on receive (counted, the loop goes on)
+FAULT_INTERNAL = 1 << 15  # the controller itself failed (an exception): FAULT, torque 0, IDLE
 
 
 # The slots of Measurements, by name (a compiled build's classes have no __slots__ attribute).

@@ -16,6 +16,7 @@ from firmware_py.safety import LifeState
 from firmware_py.signals import (
     FAULT_ENCODER_TIMEOUT,
     FAULT_IMU_TIMEOUT,
+    FAULT_INTERNAL,
     FAULT_PREDICTED,
     FAULT_RIDER_LOST,
     FAULT_RIDER_WARNING,
@@ -196,6 +197,74 @@ def test_cycle_allocates_nothing_of_ours() -> None:
     rig.run(3000)
     after = tracemalloc.take_snapshot()
     tracemalloc.stop()
+    grown = [
+        s for s in after.compare_to(before, "filename")
+        if "/firmware_py/" in s.traceback[0].filename and s.size_diff > 0
+    ]
+    assert sum(s.size_diff for s in grown) < 4096, [str(s) for s in grown]
+
+
+def test_receive_exception_is_counted_and_the_loop_goes_on() -> None:
+    app: ControllerApp
+
+    class FlakyBus:
+        def __init__(self) -> None:
+            self.calls = 0
+
+        def send(self, msg: can.Message) -> None:
+            pass
+
+        def recv(self, timeout: float) -> can.Message | None:
+            self.calls += 1
+            if self.calls >= 400:
+                app.request_stop()
+            if self.calls % 2:
+                raise can.CanOperationError("datagram of 7 bytes for DLC 8")
+            return None
+
+    bus = FlakyBus()
+    app = ControllerApp(bus, AppConfig())  # type: ignore[arg-type]
+    assert app.run() == 0  # ended by the stop request, not by the exceptions
+    assert app.rx_errors == 200
+    assert app.stats()["rx_errors"] == 200
+
+
+def test_a_controller_exception_is_said_on_the_bus_and_in_the_log(
+        caplog: pytest.LogCaptureFixture) -> None:
+    rig = running_rig()
+    app = rig.app
+
+    def broken(mono_s: float, cycle: int) -> None:
+        raise ZeroDivisionError("a bug")
+
+    app.loop._on_cycle = broken
+    app.loop._recv = lambda timeout: None
+    assert app.run() == 3
+    assert app.safety.state == LifeState.FAULT and app.safety.cause & FAULT_INTERNAL
+    values = status_values([(m.arbitration_id, bytes(m.data)) for m in rig.from_ctrl])
+    assert values.STATE == LifeState.FAULT and values.FAULT_CODE & FAULT_INTERNAL
+    assert "controller failed" in caplog.text
+
+
+@pytest.mark.slow
+def test_predicted_cycles_allocate_nothing_of_ours() -> None:
+    rig = running_rig()
+
+    def run_with_gaps(n: int) -> None:
+        for k in range(n):
+            rig.imu_on = k % 60 >= 30  # 60 ms IMU gaps (ride-through, predicted cycles)
+            rig.enc_on = k % 45 >= 10  # 20 ms encoder gaps, overlapping sometimes
+            rig.cycle()
+
+    run_with_gaps(300)
+    predicted = rig.app.predicted_cycles
+    tracemalloc.start()
+    before = tracemalloc.take_snapshot()
+    run_with_gaps(3000)
+    after = tracemalloc.take_snapshot()
+    tracemalloc.stop()
+    assert rig.app.safety.state == LifeState.RUNNING
+    assert rig.app.predicted_cycles - predicted > 1500  # the prediction paths ran
     grown = [
         s for s in after.compare_to(before, "filename")
         if "/firmware_py/" in s.traceback[0].filename and s.size_diff > 0

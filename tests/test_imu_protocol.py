@@ -111,8 +111,8 @@ def test_reordered_frames_are_assembled_by_counter_and_duplicates_ignored() -> N
     assert p.rx.sample_seq == 2 and p.meas.gyro_y_rad_s == pytest.approx(0.3, abs=1e-4)
     assert p.rx.duplicate == 2 and p.rx.repeated_counter == 1  # c[2] again after completion
     assert p.rx.timing_total == 4 and p.rx.errors_total == 0
-    d = p.frames(sample())
-    e = p.frames(sample())
+    d = p.frames(sample(gy=0.3))
+    e = p.frames(sample(gy=0.3))
     p.feed([d[0], e[0], e[1], e[2]])  # d never completes (TX2, TX3 lost)
     assert p.rx.sample_seq == 3  # e is the newest and complete
     p.others()
@@ -268,3 +268,19 @@ def test_over_the_virtual_bus() -> None:
     finally:
         host.shutdown()
         emu.shutdown()
+
+
+def test_implausible_pitch_rate_step_is_a_missing_sample() -> None:
+    p = Pair()
+    p.feed(p.frames(sample(gy=0.1)))
+    p.t += 0.002
+    p.feed(p.frames(sample(gy=2.5)))  # +2.4 rad/s in 2 ms: 1200 rad/s², not a chassis
+    assert p.rx.implausible == 1 and p.rx.sample_seq == 1 and p.rx.errors_total == 0
+    assert p.meas.gyro_y_rad_s == pytest.approx(0.1, abs=1e-4)
+    p.t += 0.002
+    p.feed(p.frames(sample(gy=0.15)))  # plausible again
+    assert p.rx.sample_seq == 2
+    for _ in range(6):  # a real step persists: the allowed change grows with the time since
+        p.t += 0.002   # the last accepted sample (200 rad/s² x 10 ms > 1.85 rad/s): taken
+        p.feed(p.frames(sample(gy=2.0)))
+    assert p.rx.implausible == 1 + 3 and p.meas.gyro_y_rad_s == pytest.approx(2.0, abs=1e-4)
