@@ -67,3 +67,27 @@ def test_imu_gap_beyond_its_interval_is_degraded_and_still_balanced() -> None:
     assert run.ctrl.safety.state == LifeState.DEGRADED
     assert run.max_abs_pitch_deg < 15.0  # upright (fall limit 30°)
     assert np.all(np.isfinite(run.torque_nm)) and np.max(np.abs(run.torque_nm)) <= 50.0
+
+
+@pytest.mark.parametrize(("fault", "counter"), [
+    (f"spike:target=encoder_left,start_s={START_S},magnitude=1", "left_implausible"),
+    (f"spike:target=encoders,start_s={START_S},magnitude=10", "right_implausible"),
+    (f"spoof:target=heartbeat_left,start_s={START_S},magnitude=1", "left_hb_implausible"),
+    (f"nan:target=encoder_left,start_s={START_S},magnitude=3", "left_rx_nonfinite"),
+])
+def test_implausible_inputs_are_missing_samples_counted_by_name(
+        fault: str, counter: str, baseline: RunResult) -> None:
+    run = run_lockstep(faults=(fault,), duration_s=DURATION_S)
+    assert run.states_seen() == {"RUNNING"}, fault
+    assert run.ctrl.stats()["implausible"][counter] >= 1
+    _check_balanced(run, baseline)
+
+
+def test_a_drive_in_error_is_torque_off_within_a_heartbeat_period() -> None:
+    run = run_lockstep(faults=(f"drive_error:target=axis_left,start_s={START_S}",),
+                       duration_s=2.0)
+    assert run.ctrl.safety.state == LifeState.FAULT
+    fault_t = run.t_s[np.argmax(run.state == LifeState.FAULT)]
+    assert START_S <= fault_t <= START_S + 0.1 + 0.004  # the next heartbeat, then the cycle
+    after = run.t_s > fault_t
+    assert np.all(run.torque_nm[after] == 0.0)
