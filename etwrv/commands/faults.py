@@ -44,6 +44,8 @@ def add_subparser(subparsers: Any) -> None:
                         "before the onset (default 2)")
     p.add_argument("--out", type=Path, default=Path("runs/faults"))
     p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--reanalyse", action="store_true",
+                   help="run nothing: analyse the case folders in --out again (same matrix)")
     p.add_argument("--json", action="store_true", help="last stdout line = the case results")
     p.add_argument("--strict", action="store_true",
                    help="exit 1 when a case fails (default: 0 once the campaign has run)")
@@ -59,11 +61,12 @@ def select(cases: Iterable[Case], quick: bool, names: list[str]) -> list[Case]:
     return out
 
 
-def _run_one(case: Case, mode: str, out: str, retries: int) -> dict[str, Any]:
+def _run_one(case: Case, mode: str, out: str, retries: int,
+             reanalyse: bool = False) -> dict[str, Any]:
     """A worker's job (module-level: picklable for process pools and Dask)."""
     from etwrv.faults.runner import run_case
 
-    return run_case(case, mode, Path(out), retries)
+    return run_case(case, mode, Path(out), retries, reanalyse)
 
 
 def _progress(done: int, total: int, r: dict[str, Any]) -> None:
@@ -77,7 +80,7 @@ def _progress(done: int, total: int, r: dict[str, Any]) -> None:
 def run_cases(cases: list[Case], mode: str, out: Path, jobs: int = 1, retries: int = 2,
               dask_address: str | None = None,
               progress: Callable[[int, int, dict[str, Any]], None] | None = _progress,
-              ) -> list[dict[str, Any]]:
+              reanalyse: bool = False) -> list[dict[str, Any]]:
     """Run ``cases`` (in matrix order in the result) on a pool or a Dask cluster."""
     from etwrv.faults.analyse import apply_baselines
 
@@ -98,7 +101,8 @@ def run_cases(cases: list[Case], mode: str, out: Path, jobs: int = 1, retries: i
                     progress(len(by_name), len(cases), r)
     else:
         with concurrent.futures.ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
-            pending = {pool.submit(_run_one, c, mode, str(out), retries) for c in cases}
+            pending = {pool.submit(_run_one, c, mode, str(out), retries, reanalyse)
+                       for c in cases}
             for future in concurrent.futures.as_completed(pending):
                 r = future.result()
                 by_name[r["case"]] = r
@@ -132,7 +136,8 @@ def main(args: argparse.Namespace) -> int:
     print(f"etwrv faults: {len(cases)} cases, {args.mode}, "
           f"{'dask ' + args.dask if args.dask else str(args.jobs) + ' jobs'} -> {args.out}",
           file=sys.stderr, flush=True)
-    results = run_cases(cases, args.mode, args.out, args.jobs, args.retries, args.dask)
+    results = run_cases(cases, args.mode, args.out, args.jobs, args.retries, args.dask,
+                        reanalyse=args.reanalyse)
     from etwrv.faults.report import brief, write_outputs
 
     header = {
@@ -143,6 +148,13 @@ def main(args: argparse.Namespace) -> int:
         "code": _code_version(), "jobs": args.jobs if args.dask is None else f"dask {args.dask}",
         "wall_s": time.monotonic() - t0, "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
     }
+    if args.reanalyse:  # the campaign's own figures stay; say what re-read it
+        try:
+            previous = json.loads((args.out / "faults.json").read_text())["header"]
+        except (OSError, ValueError, KeyError):
+            previous = {}
+        analysed = f"re-analysed by `{header['command']}` at {header['code']}"
+        header = {**header, **previous, "reanalysed": analysed}
     write_outputs(results, header, args.out, plots=not args.no_plots)
     n_pass = sum(1 for r in results if r["pass"])
     print(f"{n_pass} of {len(results)} cases pass ({header['wall_s']:.0f} s); wrote "

@@ -41,7 +41,8 @@ def markdown(results: list[dict[str, Any]], header: dict[str, Any]) -> str:
         "",
         f"Command: `{header['command']}`  ",
         f"Mode: {header['mode']}; matrix: {header['matrix']}; code: {header['code']}; "
-        f"wall time {header['wall_s']:.0f} s with {header['jobs']} jobs; {header['date']}.",
+        f"wall time {header['wall_s']:.0f} s with {header['jobs']} jobs; {header['date']}."
+        + (f" Verdicts {header['reanalysed']}." if header.get("reanalysed") else ""),
         "",
         "Expected reactions are the bars of the firmware issue (what the vehicle should do), "
         "so a failing case shows the gap. *Reaction* is the time from the fault onset to the "
