@@ -63,10 +63,22 @@ def select(cases: Iterable[Case], quick: bool, names: list[str]) -> list[Case]:
 
 def _run_one(case: Case, mode: str, out: str, retries: int,
              reanalyse: bool = False) -> dict[str, Any]:
-    """A worker's job (module-level: picklable for process pools and Dask)."""
+    """A worker's job (module-level: picklable for process pools and Dask). A case that could
+    not be run or analysed is a failed result with the error, not the end of the campaign."""
     from etwrv.faults.runner import run_case
 
-    return run_case(case, mode, Path(out), retries, reanalyse)
+    try:
+        return run_case(case, mode, Path(out), retries, reanalyse)
+    except Exception as exc:  # reported per case; the campaign exits 1 (main)
+        return {
+            "case": case.name, "kind": case.kind, "target": case.target,
+            "magnitude": case.magnitude, "unit": case.unit, "riding": case.riding,
+            "expected": case.expected, "observed_state": "not run", "reaction_ms": None,
+            "balanced": None, "max_abs_pitch_deg": None, "bad_torque_frames": 0, "pass": False,
+            "reasons": [f"could not run or analyse: {exc.__class__.__name__}: {exc}"],
+            "error": repr(exc), "states": [], "wall_s": None, "valid": False, "expect":
+            case.expect, "onset_s": case.onset_s, "duration_s": case.duration_s,
+            "folder": str(Path(out) / case.name)}
 
 
 def _progress(done: int, total: int, r: dict[str, Any]) -> None:
@@ -161,4 +173,9 @@ def main(args: argparse.Namespace) -> int:
           f"{args.out}/faults.md, faults.json", file=sys.stderr)
     if args.json:
         print(json.dumps([brief(r) for r in results]))
+    errors = [r["case"] for r in results if r.get("error")]
+    if errors:
+        print(f"etwrv faults: {len(errors)} cases could not be run or analysed: "
+              f"{', '.join(errors)}", file=sys.stderr)
+        return 1
     return 1 if args.strict and n_pass < len(results) else 0
