@@ -51,16 +51,19 @@ def nominal_model(c: ControlConfig) -> tuple[float, float, float, float]:
 
 
 def wheel_rate_kalman_gain(a43: float, a23: float, radius_m: float, dt_s: float,
-                           accel_noise: float = 0.05, rate_noise_rad_s: float = 0.05
+                           accel_noise: float = 0.005, rate_noise_rad_s: float = 0.05
                            ) -> tuple[float, float, float]:
     """Steady-state Kalman gain K (θ, ω, v) for y = v/R − ω on the discrete nominal model
     (x̂ = x⁻ + K·(y − H·x⁻)).
 
     Process noise: ``accel_noise`` (rad/s² on ω, m/s² on v, white over one period: what the
     learnt disturbance leaves of the model error); measurement noise ``rate_noise_rad_s`` (the
-    drive's velocity estimate). With the defaults the observer's poles are about −7.9 and
-    −4.9 ± 2.5j 1/s. The Riccati equation is solved once at construction by the structured
-    doubling algorithm (numpy; not real-time).
+    drive's velocity estimate). With the defaults the observer's poles are about −6.2, −5.7
+    and −0.68 1/s: slow on purpose; measured on fig3 (IMU lost at 0.8 m/s), process noise 0.05
+    and above (observer poles −8 to −51 1/s) gave a torque-saturating oscillation with the
+    FWNN law and a fall within 1-4 s, 0.01 stopped with 380 saturated cycles, 0.005 with
+    none. The Riccati equation is solved once at construction by the structured doubling
+    algorithm (numpy; not real-time).
     """
     import numpy as np
 

@@ -77,7 +77,8 @@ class SafetyConfig:
     stop_decel_m_s2: float = 0.5
     # DEGRADED: at standstill (|v| below this with a zero speed command) hold upright this long,
     # or until the rider disables (RIDER_CMD ENABLE = 0), then SAFE (torque 0, IDLE).
-    standstill_speed_m_s: float = 0.05
+    standstill_speed_m_s: float = 0.05  # on the speed estimate low-passed with the next field
+    standstill_time_constant_s: float = 0.25
     degraded_hold_s: float = 30.0
     arming_timeout_s: float = 5.0
 
@@ -91,6 +92,7 @@ class SafetyConfig:
             ("torque_limit_nm", 0.0 < self.torque_limit_nm < 1e4),
             ("stop_decel_m_s2", 0.0 < self.stop_decel_m_s2 < 100.0),
             ("standstill_speed_m_s", 0.0 < self.standstill_speed_m_s < 10.0),
+            ("standstill_time_constant_s", 0.0 <= self.standstill_time_constant_s < 10.0),
             ("degraded_hold_s", 0.0 <= self.degraded_hold_s < 3600.0),
             ("arming_timeout_s", 0.0 < self.arming_timeout_s < 600.0),
         )
@@ -133,6 +135,8 @@ class SafetyMonitor:
         self.cmd_out = Commands()
         self.imu_error_level = 0.0
         self.standstill_s = 0.0  # DEGRADED: time held at standstill so far
+        self.speed_lp_m_s = 0.0  # the speed estimate, low-passed (standstill detection)
+        self._speed_alpha = self.period_s / (config.standstill_time_constant_s + self.period_s)
         self._imu_errors_seen = 0
         self._arming_started_s = 0.0
         self._ramp_step_m_s = config.stop_decel_m_s2 * self.period_s
@@ -187,6 +191,7 @@ class SafetyMonitor:
             self.cause = bits
             self.cycle_entered = cycle
             self.standstill_s = 0.0
+            self.speed_lp_m_s = self.cmd_out.speed_cmd_m_s
 
     def request_stop(self, cycle: int) -> None:
         """An orderly stop (SIGTERM/SIGINT, end of run): SAFE without a fault bit."""
@@ -280,8 +285,10 @@ class SafetyMonitor:
     def _stop_and_hold(self, cycle: int, speed_m_s: float, rider_disabled: bool) -> None:
         """DEGRADED: ramp to 0, then hold upright until the rider disables or the hold ends."""
         self._ramp_to_zero()
+        if math.isfinite(speed_m_s):
+            self.speed_lp_m_s += self._speed_alpha * (speed_m_s - self.speed_lp_m_s)
         still = (self.cmd_out.speed_cmd_m_s == 0.0
-                 and abs(speed_m_s) < self.config.standstill_speed_m_s)
+                 and abs(self.speed_lp_m_s) < self.config.standstill_speed_m_s)
         if not still:
             self.standstill_s = 0.0
             return

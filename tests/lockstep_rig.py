@@ -14,7 +14,7 @@ import numpy as np
 from etwrv.inprocess import default_control_config
 from firmware_py.app import AppConfig, ControllerApp
 from firmware_py.loop import TRIGGER_SYNC
-from firmware_py.safety import LifeState
+from firmware_py.safety import LifeState, SafetyConfig
 from plant_emulator.app import EmulatorApp, EmulatorConfig
 from plant_emulator.faults import FaultSpec, parse_fault_option
 from plant_emulator.scenario import load_scenario
@@ -58,7 +58,8 @@ class RunResult:
 
 def run_lockstep(scenario_name: str = "fig3", faults: tuple[str, ...] = (),
                  duration_s: float = 4.0, backend: str = "float",
-                 rider_disable_at_s: float | None = None) -> RunResult:
+                 rider_disable_at_s: float | None = None,
+                 safety: SafetyConfig | None = None) -> RunResult:
     """Run ``duration_s`` of the scenario after the release with the given ``--fault`` texts."""
     scenario = dataclasses.replace(load_scenario(scenario_name), duration_s=duration_s)
     specs: tuple[FaultSpec, ...] = tuple(parse_fault_option(f) for f in faults)
@@ -67,8 +68,16 @@ def run_lockstep(scenario_name: str = "fig3", faults: tuple[str, ...] = (),
                       EmulatorConfig(mode="lockstep"), faults=specs)
     ctrl = ControllerApp(_Bus(to_emu, to_ctrl), AppConfig(  # type: ignore[arg-type]
         rate_hz=scenario.control_rate_hz, trigger=TRIGGER_SYNC, backend=backend,
-        control=default_control_config(scenario, "fwnn")))
+        control=default_control_config(scenario, "fwnn"),
+        safety=safety if safety is not None else SafetyConfig()))
     inbox, outbox = to_ctrl.frames, to_emu.frames
+    disabled = [False]  # the rider's ENABLE = 0 from rider_disable_at_s on
+    encode = emu.rider_tx.encode
+
+    def rider_encode(speed: float, yaw: float, enable: bool) -> can.Message:
+        return encode(speed, yaw, enable and not disabled[0])
+
+    emu.rider_tx.encode = rider_encode  # type: ignore[method-assign]
     rows: list[tuple[float, ...]] = []
     cycles = 0
     sim = emu.sim
@@ -89,7 +98,7 @@ def run_lockstep(scenario_name: str = "fig3", faults: tuple[str, ...] = (),
             if sim.t_s >= duration_s:
                 break
             if rider_disable_at_s is not None and sim.t_s >= rider_disable_at_s:
-                ctrl.rider.enable = False  # the rider's ENABLE = 0 (as the reader stores it)
+                disabled[0] = True
         emu.finish_sample(0.0)
         if k == stand_limit and not sim.released:
             raise RuntimeError("the vehicle was never released")

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from lockstep_rig import RunResult, run_lockstep
 
-from firmware_py.safety import LifeState
+from firmware_py.safety import LifeState, SafetyConfig
+from firmware_py.signals import FAULT_IMU_TIMEOUT
 
 DURATION_S = 2.6
 START_S = 1.5  # riding, accelerating towards 0.8 m/s
@@ -91,3 +92,38 @@ def test_a_drive_in_error_is_torque_off_within_a_heartbeat_period() -> None:
     assert START_S <= fault_t <= START_S + 0.1 + 0.004  # the next heartbeat, then the cycle
     after = run.t_s > fault_t
     assert np.all(run.torque_nm[after] == 0.0)
+
+
+def _stopped_upright(run: RunResult, t_s: float, until_s: float) -> None:
+    """Stopped and upright from t_s until torque off (IDLE: then the chassis tips onto its
+    stop, as a vehicle does whose rider has stepped off)."""
+    during = (run.t_s >= t_s) & (run.t_s < until_s)
+    assert np.all(np.abs(run.pitch_rad[during]) < np.radians(12.0))
+    assert np.all(np.abs(run.speed_m_s[during]) < 0.1)
+
+
+def test_imu_lost_for_good_riding_stops_holds_upright_then_idle_after_the_hold() -> None:
+    # fig3 at 0.8 m/s, IMU gone for good at 3 s: DEGRADED on encoders + torque + model
+    # (wheel-rate Kalman filter, disturbance learnt while the IMU was there).
+    hold_s = 5.0
+    run = run_lockstep(faults=("gap:target=imu,start_s=3.0",), duration_s=14.0,
+                       safety=SafetyConfig(degraded_hold_s=hold_s))
+    assert run.speed_m_s[np.searchsorted(run.t_s, 3.0)] > 0.7  # it was riding
+    degraded = run.t_s[np.argmax(run.state == LifeState.DEGRADED)]
+    assert 3.19 <= degraded <= 3.21  # the 0.2 s interval
+    safe = run.t_s[np.argmax(run.state == LifeState.SAFE)]
+    assert run.ctrl.safety.state == LifeState.SAFE and run.ctrl.safety.cause == FAULT_IMU_TIMEOUT
+    stop_t = safe - hold_s  # standstill detected here, then held for hold_s
+    assert stop_t <= 7.0  # stopped within 4 s of the loss
+    _stopped_upright(run, stop_t, safe)
+    moving = (run.t_s >= 3.0) & (run.t_s < stop_t)
+    assert np.sum(run.speed_m_s[moving]) * 0.002 < 3.0  # the distance to standstill, m
+    assert np.max(np.abs(run.torque_nm)) <= 50.0
+
+
+def test_imu_lost_then_the_rider_disables_at_standstill_is_idle() -> None:
+    run = run_lockstep(faults=("gap:target=imu,start_s=3.0",), duration_s=10.0,
+                       rider_disable_at_s=8.0)
+    safe = run.t_s[np.argmax(run.state == LifeState.SAFE)]
+    assert run.ctrl.safety.state == LifeState.SAFE and 8.0 <= safe <= 8.4
+    _stopped_upright(run, 7.0, safe)

@@ -145,7 +145,7 @@ def test_ride_through_intervals_come_from_the_config() -> None:
 
 
 def test_degraded_holds_upright_at_standstill_then_safe_after_the_hold() -> None:
-    config = SafetyConfig(degraded_hold_s=1.0)
+    config = SafetyConfig(degraded_hold_s=1.0, standstill_time_constant_s=0.0)  # unfiltered
     mon = running_monitor(config)
     healthy(mon, 2, imu_age_s=0.3)
     assert mon.state == LifeState.DEGRADED
@@ -162,7 +162,7 @@ def test_degraded_holds_upright_at_standstill_then_safe_after_the_hold() -> None
 
 
 def test_degraded_rider_disable_at_standstill_is_safe_but_not_while_moving() -> None:
-    mon = running_monitor()
+    mon = running_monitor(SafetyConfig(standstill_time_constant_s=0.0))
     healthy(mon, 2, encoder_age_s=0.3)
     assert healthy(mon, 3, encoder_age_s=0.3, speed_m_s=0.5,
                    rider_disabled=True) == LifeState.DEGRADED
@@ -307,3 +307,13 @@ def test_fuzzed_inputs_give_a_defined_state_and_finite_command(
     for torque in values:
         out = saturate_torque_nm(torque, mon.config.torque_limit_nm)
         assert math.isfinite(out) and abs(out) <= mon.config.torque_limit_nm
+
+
+def test_standstill_is_judged_on_the_filtered_speed() -> None:
+    mon = running_monitor(SafetyConfig(degraded_hold_s=0.1))
+    healthy(mon, 2, imu_age_s=0.3)
+    for k in range(3, 3000):  # a noisy estimate around 0 with spikes of 0.08 m/s
+        spike = 0.08 if k % 25 == 0 else 0.0
+        if healthy(mon, k, imu_age_s=0.3, speed_m_s=spike) == LifeState.SAFE:
+            break
+    assert mon.state == LifeState.SAFE and k < 3 + round(0.1 / PERIOD_S) + 5
