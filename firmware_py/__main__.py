@@ -101,6 +101,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             sync_timeout_s=args.sync_timeout_s,
             exit_on_safe=args.exit_on_safe, max_runtime_s=args.max_runtime_s,
             record_trace=args.trace_out is not None or args.stats_out is not None,
+            stats_path=args.stats_out, trace_path=args.trace_out,  # flushed while running
         )
     except (OSError, ValueError, tomllib.TOMLDecodeError) as exc:
         print(f"etwrv-controller: error: {exc}", file=sys.stderr)

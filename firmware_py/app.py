@@ -29,7 +29,6 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass, field
 from typing import Any
 
 import can
@@ -37,14 +36,16 @@ import numpy as np
 
 from etwrv_can.codec import Codec
 from etwrv_can.link import IMU_IDS, RIDER_CMD_ID, SIM_SYNC_ID
-from firmware_py.control.config import ControlConfig
+from firmware_py.app_config import TRACE_COLUMNS, AppConfig
+from firmware_py.app_stats import app_stats
 from firmware_py.fixed.select import make_control_step
+from firmware_py.flush import Flusher
 from firmware_py.imu_reader import ImuReader
 from firmware_py.loop import TRIGGER_SYNC, TRIGGER_TIMER, FixedStepLoop
 from firmware_py.odrive_client import OdriveClient, OdriveClientConfig
 from firmware_py.predictor import SamplePredictor
 from firmware_py.rider_reader import RiderReader
-from firmware_py.safety import LifeState, SafetyConfig, SafetyMonitor, saturate_torque_nm
+from firmware_py.safety import LifeState, SafetyMonitor, saturate_torque_nm
 from firmware_py.signals import (
     FAULT_FALL,
     FAULT_IMPLAUSIBLE,
@@ -63,57 +64,11 @@ from firmware_py.status_tx import StatusTx
 
 LOG = logging.getLogger(__name__)
 
-TRACE_COLUMNS: tuple[str, ...] = (
-    "mono_s", "cycle", "state", "est_pitch_rad", "est_speed_m_s", "est_yaw_rad", "fault",
-    "torque_left_nm", "torque_right_nm", "latency_s",
-)
 _TRACE_CHUNK = 30_000  # rows per block (60 s at 500 Hz); a new block is the only allocation
 # Timer trigger: the step's dt is the measured time since the last cycle, clamped to
 # [_DT_MIN_PERIODS, _DT_MAX_PERIODS] periods (a 50 ms stall integrates 50 ms, not 2 ms).
 _DT_MIN_PERIODS = 0.25
 _DT_MAX_PERIODS = 50.0
-
-
-@dataclass(frozen=True)
-class AppConfig:
-    """Everything the controller process is configured with (the CLI fills it)."""
-
-    rate_hz: float = 500.0
-    trigger: str = TRIGGER_TIMER
-    controller: str = "fwnn"
-    backend: str = "float"  # control-step arithmetic: "float" or "fixed" (Q-format)
-    control: ControlConfig = field(default_factory=ControlConfig)
-    safety: SafetyConfig = field(default_factory=SafetyConfig)
-    left_node: int = 0
-    right_node: int = 1
-    left_direction: int = 1
-    right_direction: int = 1
-    status_rate_hz: float = 100.0
-    # Set_Limits Velocity_Limit. In torque mode ODrive clamps the torque to
-    # vel_gain·(vel_limit − vel) (enable_torque_mode_vel_limit); with the default vel_gain of
-    # 1/6 N·m/(turn/s) a limit of 50 turns/s caps the torque at 8.3 N·m. 400 turns/s keeps that
-    # clamp above the 50 N·m torque limit.
-    vel_limit_turns_s: float = 400.0
-    sync_timeout_s: float = 0.5
-    exit_on_safe: bool = False
-    exit_grace_s: float = 0.05
-    max_runtime_s: float | None = None
-    record_trace: bool = True
-    # Timer trigger: the cycle starts when the complete sample arrives, the timer is only the
-    # deadline (False: the cycle runs at the deadline only, the periodic timer).
-    sample_triggered: bool = True
-
-    def __post_init__(self) -> None:
-        if not (10.0 <= self.rate_hz <= 10000.0):
-            raise ValueError(f"rate_hz must be in [10, 10000], got {self.rate_hz!r}")
-        if self.trigger not in (TRIGGER_TIMER, TRIGGER_SYNC):
-            raise ValueError(f"trigger must be timer or sync, got {self.trigger!r}")
-        if not (0.0 < self.status_rate_hz <= self.rate_hz):
-            raise ValueError("status_rate_hz must be in (0, rate_hz]")
-        if self.left_node == self.right_node or not (
-            0 <= self.left_node <= 10 and 0 <= self.right_node <= 10
-        ):
-            raise ValueError("node IDs must differ and be in 0..10")
 
 
 class ControllerApp:
@@ -428,6 +383,11 @@ class ControllerApp:
     def run(self) -> int:
         """Run until stopped; return 0 (orderly) or 3 (ended by a fault)."""
         self._start_mono_s = time.monotonic()
+        cfg = self.config
+        flusher = None
+        if cfg.stats_path is not None or cfg.trace_path is not None:
+            flusher = Flusher(self, cfg.stats_path, cfg.trace_path, cfg.flush_interval_s)
+            flusher.start()
         try:
             self.loop.run()
         except Exception:
@@ -440,44 +400,10 @@ class ControllerApp:
                 now = self._now(time.monotonic())
                 self.safety.request_stop(self.loop.stats.cycles)
                 self._enter_safe(now, time.monotonic(), self.loop.stats.cycles)
+            if flusher is not None:
+                flusher.stop()
         return 0 if self.safety.cause == 0 else 3
 
     def stats(self) -> dict[str, Any]:
-        """Counters and latencies for the stats file."""
-        tr = self.trace()
-        lat = tr[:, 9] if len(tr) else np.zeros(0)
-        lat = lat[np.isfinite(lat)] * 1e6
-        return {
-            "trigger": self.config.trigger,
-            "controller": self.config.controller,
-            "backend": self.config.backend,
-            "rate_hz": self.config.rate_hz,
-            "loop": self.loop.stats.as_dict(),
-            "state": LifeState(self.safety.state).name,
-            "fault_bits": int(self.safety.fault),
-            "cause_bits": int(self.safety.cause),
-            "latched_cycle": self.latched_cycle,
-            "last_sample_cycle": self.last_sample_cycle,
-            "cycles_from_last_sample_to_latched": (
-                self.latched_cycle - self.last_sample_cycle if self.latched_cycle >= 0 else None
-            ),
-            "latency_us": {
-                "n": int(lat.size),
-                "p50": float(np.percentile(lat, 50)) if lat.size else None,
-                "p99": float(np.percentile(lat, 99)) if lat.size else None,
-                "max": float(lat.max()) if lat.size else None,
-            },
-            "imu_rejected": int(self.imu.errors_total),
-            "imu_rejections": self.imu.rejections(),
-            "imu_timing": self.imu.timing(),
-            "predicted_cycles": int(self.predicted_cycles),
-            "implausible": {
-                "imu": int(self.imu.implausible),
-                **{f"{c.config.side}_{name}": int(getattr(c, name))
-                   for c in (self.left, self.right)
-                   for name in ("implausible", "rx_nonfinite", "hb_implausible")},
-            },
-            "rx_errors": int(self.rx_errors),
-            "rider_rejections": self.rider.rejections(),
-            "tx_errors": int(self.tx_errors + self.left.tx_errors + self.right.tx_errors),
-        }
+        """Counters and latencies for the stats file (not real-time safe)."""
+        return app_stats(self)

@@ -3,7 +3,9 @@ state on the bus, the controlled stop, and no allocation of ours per cycle (trac
 
 from __future__ import annotations
 
+import json
 import tracemalloc
+from pathlib import Path
 from typing import Any
 
 import can
@@ -11,7 +13,8 @@ import pytest
 
 from etwrv_can.codec import Codec
 from etwrv_can.odrive import AxisState, Cmd
-from firmware_py.app import AppConfig, ControllerApp
+from firmware_py.app import TRACE_COLUMNS, AppConfig, ControllerApp
+from firmware_py.flush import Flusher
 from firmware_py.safety import LifeState
 from firmware_py.signals import (
     FAULT_ENCODER_TIMEOUT,
@@ -270,3 +273,22 @@ def test_predicted_cycles_allocate_nothing_of_ours() -> None:
         if "/firmware_py/" in s.traceback[0].filename and s.size_diff > 0
     ]
     assert sum(s.size_diff for s in grown) < 4096, [str(s) for s in grown]
+
+
+def test_stats_and_trace_are_flushed_while_running(tmp_path: Path) -> None:
+    stats_path, trace_path = tmp_path / "stats.json", tmp_path / "trace.csv"
+    rig = Rig()
+    app = ControllerApp(rig.app.bus, AppConfig(stats_path=stats_path, trace_path=trace_path,
+                                              flush_interval_s=0.01))
+    rig.app = app
+    flusher = Flusher(app, stats_path, trace_path, 0.01)
+    flusher.start()
+    rig.run(300)  # the cycles run here, in this thread; the flusher writes meanwhile
+    flusher.flush()
+    rows = trace_path.read_text().splitlines()
+    assert rows[0].split(",") == list(TRACE_COLUMNS) and len(rows) == 1 + 300
+    assert json.loads(stats_path.read_text())["state"] == "RUNNING"  # written mid-run
+    rig.run(50)
+    flusher.stop()
+    assert len(trace_path.read_text().splitlines()) == 1 + 350
+    assert flusher.flushes >= 2

@@ -1,0 +1,64 @@
+"""The controller process's configuration (the CLI fills it) and its trace columns."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from firmware_py.control.config import ControlConfig
+from firmware_py.loop import TRIGGER_SYNC, TRIGGER_TIMER
+from firmware_py.safety import SafetyConfig
+
+TRACE_COLUMNS: tuple[str, ...] = (
+    "mono_s", "cycle", "state", "est_pitch_rad", "est_speed_m_s", "est_yaw_rad", "fault",
+    "torque_left_nm", "torque_right_nm", "latency_s",
+)
+
+@dataclass(frozen=True)
+class AppConfig:
+    """Everything the controller process is configured with (the CLI fills it)."""
+
+    rate_hz: float = 500.0
+    trigger: str = TRIGGER_TIMER
+    controller: str = "fwnn"
+    backend: str = "float"  # control-step arithmetic: "float" or "fixed" (Q-format)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    left_node: int = 0
+    right_node: int = 1
+    left_direction: int = 1
+    right_direction: int = 1
+    status_rate_hz: float = 100.0
+    # Set_Limits Velocity_Limit. In torque mode ODrive clamps the torque to
+    # vel_gain·(vel_limit − vel) (enable_torque_mode_vel_limit); with the default vel_gain of
+    # 1/6 N·m/(turn/s) a limit of 50 turns/s caps the torque at 8.3 N·m. 400 turns/s keeps that
+    # clamp above the 50 N·m torque limit.
+    vel_limit_turns_s: float = 400.0
+    sync_timeout_s: float = 0.5
+    exit_on_safe: bool = False
+    exit_grace_s: float = 0.05
+    max_runtime_s: float | None = None
+    record_trace: bool = True
+    # Timer trigger: the cycle starts when the complete sample arrives, the timer is only the
+    # deadline (False: the cycle runs at the deadline only, the periodic timer).
+    sample_triggered: bool = True
+    # Written while running (every flush_interval_s, by a thread, so that a crash or SIGKILL
+    # keeps the record up to the last flush): the stats JSON and the trace CSV.
+    stats_path: Path | None = None
+    trace_path: Path | None = None
+    flush_interval_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (10.0 <= self.rate_hz <= 10000.0):
+            raise ValueError(f"rate_hz must be in [10, 10000], got {self.rate_hz!r}")
+        if self.trigger not in (TRIGGER_TIMER, TRIGGER_SYNC):
+            raise ValueError(f"trigger must be timer or sync, got {self.trigger!r}")
+        if not (0.0 < self.status_rate_hz <= self.rate_hz):
+            raise ValueError("status_rate_hz must be in (0, rate_hz]")
+        if self.left_node == self.right_node or not (
+            0 <= self.left_node <= 10 and 0 <= self.right_node <= 10
+        ):
+            raise ValueError("node IDs must differ and be in 0..10")
+        if not 0.01 <= self.flush_interval_s <= 3600.0:
+            raise ValueError(f"flush_interval_s must be in [0.01, 3600], got "
+                             f"{self.flush_interval_s!r}")
