@@ -54,6 +54,7 @@ from firmware_py.signals import (
     FAULT_NONFINITE_INPUT,
     FAULT_NONFINITE_OUTPUT,
     FAULT_PREDICTED,
+    FAULT_RIDER_WARNING,
     FAULT_RX_ERROR,
     FAULT_TIMING,
     Commands,
@@ -61,6 +62,7 @@ from firmware_py.signals import (
     TorqueOutput,
 )
 from firmware_py.status_tx import StatusTx
+from firmware_py.tiltback import TiltBack
 
 LOG = logging.getLogger(__name__)
 
@@ -108,6 +110,8 @@ class ControllerApp:
             sample_triggered=config.trigger == TRIGGER_TIMER and config.sample_triggered,
         )
         self.predictor = SamplePredictor(config.control, self.period_s)
+        self.tiltback = TiltBack(config.tiltback, config.control.speed_cmd_limit_m_s,
+                                 2.0 * self.torque_limit_nm)
         # Sample bookkeeping (sequence numbers seen, time of the newest valid sample).
         self._imu_seen = 0
         self._enc_seen_l = 0
@@ -268,6 +272,9 @@ class ControllerApp:
             self._rx_errors_seen = self.rx_errors
             status |= FAULT_RX_ERROR
         if safety.torque_allowed:
+            if self.tiltback.update(self.step.torque_pitch_nm, self.step.speed_m_s, dt):
+                self.tiltback.apply(safety.cmd_out)
+                status |= FAULT_RIDER_WARNING  # tilt-back: the rider is slowed, and told
             predictor = self.predictor
             imu_lost = imu_age > self.config.safety.imu_ride_through_s
             if predictor.fill(self.meas, imu_new, left_new, right_new, dt, imu_lost):

@@ -8,6 +8,7 @@ from pathlib import Path
 from firmware_py.control.config import ControlConfig
 from firmware_py.loop import TRIGGER_SYNC, TRIGGER_TIMER
 from firmware_py.safety import SafetyConfig
+from firmware_py.tiltback import TiltBackConfig
 
 TRACE_COLUMNS: tuple[str, ...] = (
     "mono_s", "cycle", "state", "est_pitch_rad", "est_speed_m_s", "est_yaw_rad", "fault",
@@ -24,6 +25,7 @@ class AppConfig:
     backend: str = "float"  # control-step arithmetic: "float" or "fixed" (Q-format)
     control: ControlConfig = field(default_factory=ControlConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+    tiltback: TiltBackConfig = field(default_factory=TiltBackConfig)
     left_node: int = 0
     right_node: int = 1
     left_direction: int = 1

@@ -59,9 +59,15 @@ class RunResult:
 def run_lockstep(scenario_name: str = "fig3", faults: tuple[str, ...] = (),
                  duration_s: float = 4.0, backend: str = "float",
                  rider_disable_at_s: float | None = None,
-                 safety: SafetyConfig | None = None) -> RunResult:
-    """Run ``duration_s`` of the scenario after the release with the given ``--fault`` texts."""
+                 safety: SafetyConfig | None = None,
+                 speed_high_m_s: float | None = None) -> RunResult:
+    """Run ``duration_s`` of the scenario after the release with the given ``--fault`` texts
+    (``speed_high_m_s``: the square wave's high speed instead of the scenario's, held for the
+    whole run)."""
     scenario = dataclasses.replace(load_scenario(scenario_name), duration_s=duration_s)
+    if speed_high_m_s is not None:
+        scenario = dataclasses.replace(scenario, speed_cmd=dataclasses.replace(
+            scenario.speed_cmd, high=speed_high_m_s, period_s=4.0 * duration_s))
     specs: tuple[FaultSpec, ...] = tuple(parse_fault_option(f) for f in faults)
     to_ctrl, to_emu = _Queue(), _Queue()
     emu = EmulatorApp(_Bus(to_ctrl, to_emu), scenario,  # type: ignore[arg-type]
