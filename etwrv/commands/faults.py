@@ -40,12 +40,15 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="submit the cases to a Dask scheduler (pip install 'etwrv[cluster]')")
     p.add_argument("--retries", type=int, default=2,
-                   help="real time: repeats of a case invalid because something tripped "
-                        "before the onset (default 2)")
+                   help="repeats of a case invalid because something tripped before the "
+                        "onset (default 2)")
     p.add_argument("--out", type=Path, default=Path("runs/faults"))
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--reanalyse", action="store_true",
                    help="run nothing: analyse the case folders in --out again (same matrix)")
+    p.add_argument("--resume", action="store_true",
+                   help="as --reanalyse, and run what is missing: cases not run yet, repeats "
+                        "of invalid ones (within --retries)")
     p.add_argument("--json", action="store_true", help="last stdout line = the case results")
     p.add_argument("--strict", action="store_true",
                    help="exit 1 when a case fails (default: 0 once the campaign has run)")
@@ -62,13 +65,13 @@ def select(cases: Iterable[Case], quick: bool, names: list[str]) -> list[Case]:
 
 
 def _run_one(case: Case, mode: str, out: str, retries: int,
-             reanalyse: bool = False) -> dict[str, Any]:
+             reanalyse: bool = False, resume: bool = False) -> dict[str, Any]:
     """A worker's job (module-level: picklable for process pools and Dask). A case that could
     not be run or analysed is a failed result with the error, not the end of the campaign."""
     from etwrv.faults.runner import run_case
 
     try:
-        return run_case(case, mode, Path(out), retries, reanalyse)
+        return run_case(case, mode, Path(out), retries, reanalyse, resume)
     except Exception as exc:  # reported per case; the campaign exits 1 (main)
         return {
             "case": case.name, "kind": case.kind, "target": case.target,
@@ -92,7 +95,7 @@ def _progress(done: int, total: int, r: dict[str, Any]) -> None:
 def run_cases(cases: list[Case], mode: str, out: Path, jobs: int = 1, retries: int = 2,
               dask_address: str | None = None,
               progress: Callable[[int, int, dict[str, Any]], None] | None = _progress,
-              reanalyse: bool = False) -> list[dict[str, Any]]:
+              reanalyse: bool = False, resume: bool = False) -> list[dict[str, Any]]:
     """Run ``cases`` (in matrix order in the result) on a pool or a Dask cluster."""
     from etwrv.faults.analyse import apply_baselines
 
@@ -113,7 +116,7 @@ def run_cases(cases: list[Case], mode: str, out: Path, jobs: int = 1, retries: i
                     progress(len(by_name), len(cases), r)
     else:
         with concurrent.futures.ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
-            pending = {pool.submit(_run_one, c, mode, str(out), retries, reanalyse)
+            pending = {pool.submit(_run_one, c, mode, str(out), retries, reanalyse, resume)
                        for c in cases}
             for future in concurrent.futures.as_completed(pending):
                 r = future.result()
@@ -149,7 +152,7 @@ def main(args: argparse.Namespace) -> int:
           f"{'dask ' + args.dask if args.dask else str(args.jobs) + ' jobs'} -> {args.out}",
           file=sys.stderr, flush=True)
     results = run_cases(cases, args.mode, args.out, args.jobs, args.retries, args.dask,
-                        reanalyse=args.reanalyse)
+                        reanalyse=args.reanalyse, resume=args.resume)
     from etwrv.faults.report import brief, write_outputs
 
     header = {
@@ -160,12 +163,13 @@ def main(args: argparse.Namespace) -> int:
         "code": _code_version(), "jobs": args.jobs if args.dask is None else f"dask {args.dask}",
         "wall_s": time.monotonic() - t0, "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
     }
-    if args.reanalyse:  # the campaign's own figures stay; say what re-read it
+    if args.reanalyse or args.resume:  # the campaign's own header stays; say what re-read it
         try:
             previous = json.loads((args.out / "faults.json").read_text())["header"]
         except (OSError, ValueError, KeyError):
             previous = {}
-        analysed = f"re-analysed by `{header['command']}` at {header['code']}"
+        analysed = (f"re-analysed by `{header['command']}` at {header['code']}"
+                    f" ({header['wall_s']:.0f} s)")
         header = {**header, **previous, "reanalysed": analysed}
     write_outputs(results, header, args.out, plots=not args.no_plots)
     n_pass = sum(1 for r in results if r["pass"])

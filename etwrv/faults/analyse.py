@@ -13,7 +13,9 @@ Sources, each read as it is (nothing here trusts the controller's own verdict):
 
 The verdict compares that with the case's expectation (etwrv.faults.matrix.EXPECTATIONS);
 ``reasons`` lists every unmet part. A real-time case is ``valid`` only when nothing tripped before
-the onset (a state other than INIT/ARMING/RUNNING).
+the onset (a state other than INIT/ARMING/RUNNING); in lockstep too, where it means the run
+was not what lockstep promises (the controller's own wall-clock sync timeout fired on a loaded
+host, or the pairing broke).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from typing import Any
 import can
 import numpy as np
 
-from etwrv.faults.matrix import Case
+from etwrv.faults.matrix import EXPECTATIONS, Case
 from etwrv.runfiles import FAULT_BITS, read_table
 from etwrv_can.dbc import load_database
 from etwrv_can.odrive import Cmd
@@ -213,12 +215,14 @@ def analyse_case(case: Case, mode: str, folder: Path, info: dict[str, Any]) -> d
     result: dict[str, Any] = {
         "case": case.name, "kind": case.kind, "target": case.target,
         "magnitude": case.magnitude, "unit": case.unit, "riding": case.riding,
-        "expected": case.expected,
+        "expected": EXPECTATIONS[case.lockstep_expect] + " (lockstep)"
+        if mode == "lockstep" and case.lockstep_expect else case.expected,
         "observed_state": reaction["state"] if reaction else at_onset,
         "reaction_ms": None if reaction is None else round((reaction["t_s"] - onset) * 1e3, 1),
         "balanced": outcome["balanced"], "max_abs_pitch_deg": outcome["max_abs_pitch_deg"],
         "bad_torque_frames": bus.get("bad", 0), "pass": False,
-        "expect": case.expect, "row": case.row, "bound_ms": case.bound_ms,
+        "expect": case.lockstep_expect if mode == "lockstep" and case.lockstep_expect
+        else case.expect, "row": case.row, "bound_ms": case.bound_ms,
         "pitch_margin_deg": case.pitch_margin_deg, "mode": mode, "onset_s": onset,
         "duration_s": case.duration_s, "states": states, "state_source": source,
         "final_state": states[-1]["state"] if states else "?",
@@ -228,11 +232,13 @@ def analyse_case(case: Case, mode: str, folder: Path, info: dict[str, Any]) -> d
         "bus": {k: v for k, v in bus.items() if k != "states"}, "bus_states": bus["states"],
         "controller_exit_early": info.get("controller_exit_early"),
         "controller_exit": info.get("controller_exit"), "emulator_exit": info.get("emulator_exit"),
-        "wall_s": info.get("wall_s"), "valid": not (mode == "realtime" and invalid),
+        "wall_s": info.get("wall_s"), "valid": not invalid,
         "invalid_because": invalid, "fault_events": emu_json.get("fault_events", []),
         "process_faults": info.get("process_faults", []), "folder": str(folder),
     }
     result["reasons"] = verdict(case, result, torque_cut, onset)
+    if invalid:
+        result["reasons"].insert(0, f"invalid: {', '.join(invalid)} before the onset")
     result["pass"] = not result["reasons"]
     return result
 
@@ -250,7 +256,8 @@ def verdict(case: Case, r: dict[str, Any], torque_cut: bool, onset: float) -> li
         reasons.append(f"emulator exit {r['emulator_exit']}")
     if r["bus"].get("missing"):
         reasons.append("no bus log")
-    expect = case.expect
+    expect = case.lockstep_expect if r["mode"] == "lockstep" and case.lockstep_expect \
+        else case.expect
     if expect in ("none", "ride_through", "ride_or_degraded", "balanced", "controlled_stop",
                   "degraded_stop"):
         if torque_cut:

@@ -16,6 +16,7 @@ File layout::
     duration_s = 1.0         # window of magnitude kinds (loss, jitter, ...); omitted: burst/perm.
     params = { mode = "crc" }            # kind parameters
     expect = "ride_through"  # one of EXPECTATIONS
+    lockstep_expect = "..."  # where lockstep cannot show it (a stall: the emulator waits)
     row = "IMU sample missing (IMU_TIMEOUT)"   # the docs/safety.md row
     bound_ms = 102           # torque_off / watchdog_idle: the reaction bound from the onset
     pitch_margin_deg = 1.0   # ride_through: max |pitch| within this of the no-fault case
@@ -51,7 +52,7 @@ EXPECTATIONS: Mapping[str, str] = {
     "watchdog_idle": "drives IDLE by their watchdog (0.1 s); controller latched",
 }
 _CASE_KEYS = ("kind", "target", "magnitudes", "riding", "duration_s", "params", "expect", "row",
-              "bound_ms", "pitch_margin_deg", "quick", "after_s")
+              "bound_ms", "pitch_margin_deg", "quick", "after_s", "lockstep_expect")
 _UNIT_TAG = {"ms": "ms", "percent": "pct", "frames": "frames", "frames/s": "per_s",
              "N.m": "Nm", "kg": "kg", "s": "s", "": ""}
 
@@ -81,6 +82,7 @@ class Case:
     scenario: str
     riding_speed_m_s: float
     quick: bool
+    lockstep_expect: str = ""  # overrides expect in lockstep (empty: the same)
 
     @property
     def fault_end_s(self) -> float | None:
@@ -149,9 +151,11 @@ def parse_matrix(data: Mapping[str, Any], source: str = "") -> tuple[Case, ...]:
                 raise MatrixError(f"{where0}{where}.{key}: unknown key (allowed: "
                                   f"{', '.join(_CASE_KEYS)})")
         expect = table.get("expect", "")
-        if expect not in EXPECTATIONS:
-            raise MatrixError(f"{where0}{where}.expect: one of {', '.join(EXPECTATIONS)} "
-                              f"(got {expect!r})")
+        lockstep_expect = table.get("lockstep_expect", "")
+        for key, value in (("expect", expect), ("lockstep_expect", lockstep_expect or "none")):
+            if value not in EXPECTATIONS:
+                raise MatrixError(f"{where0}{where}.{key}: one of {', '.join(EXPECTATIONS)} "
+                                  f"(got {value!r})")
         kind = str(table.get("kind", "none"))
         ridings = table.get("riding", [False, True])
         ridings = ridings if isinstance(ridings, list) else [ridings]
@@ -192,6 +196,7 @@ def parse_matrix(data: Mapping[str, Any], source: str = "") -> tuple[Case, ...]:
                     onset_s=onset_s, duration_s=round(onset_s + window + case_after, 6),
                     scenario=scenario, riding_speed_m_s=speed,
                     quick=quick is True or (isinstance(quick, list) and magnitude in quick),
+                    lockstep_expect=str(lockstep_expect),
                 ))
     names = [c.name for c in cases]
     dup = {n for n in names if names.count(n) > 1}

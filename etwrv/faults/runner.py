@@ -181,26 +181,26 @@ def run_with_faults(scenario: Scenario, faults: Sequence[FaultSpec], mode: str,
 
 
 def run_case(case: Case, mode: str, out_root: Path, retries: int = 2,
-             reanalyse: bool = False) -> dict[str, Any]:
+             reanalyse: bool = False, resume: bool = False) -> dict[str, Any]:
     """One campaign case -> its result (etwrv.faults.analyse.CASE_KEYS and more).
 
-    Real time: a case in which something tripped before the onset is invalid and repeated, at
-    most ``retries`` times; every attempt's folder is kept (``NAME``, ``NAME.retry1``, ...).
-    ``reanalyse``: no run, the existing folders (and their run.json) are analysed again."""
+    A case in which something tripped before the onset is invalid and repeated, at most
+    ``retries`` times; every attempt's folder is kept (``NAME``, ``NAME.retry1``, ...).
+    ``reanalyse``: no run, the existing folders (and their run.json) are analysed again;
+    ``resume``: the same, and the attempts still due (an invalid last one) are run."""
     from etwrv.faults.analyse import analyse_case
 
     scenario = case_scenario(case)
-    attempts = 1 + (retries if mode == "realtime" else 0)
+    attempts = 1 + retries
     result: dict[str, Any] = {}
     for attempt in range(attempts):
         folder = out_root / (case.name if attempt == 0 else f"{case.name}.retry{attempt}")
-        if reanalyse:
-            try:
-                info = json.loads((folder / "run.json").read_text(encoding="utf-8"))
-            except (OSError, json.JSONDecodeError) as exc:
-                if attempt:
-                    break
-                raise ValueError(f"--reanalyse: {folder} has no run.json ({exc})") from exc
+        if (reanalyse or resume) and (folder / "run.json").exists():
+            info = json.loads((folder / "run.json").read_text(encoding="utf-8"))
+        elif reanalyse:
+            if attempt:
+                break
+            raise ValueError(f"--reanalyse: {folder} has no run.json")
         else:
             info = run_faulted(scenario, case.faults, mode, folder)
         result = analyse_case(case, mode, folder, info)
