@@ -67,7 +67,8 @@ def markdown(results: list[dict[str, Any]], header: dict[str, Any]) -> str:
         lines.append(
             f"| {r['case']} | {r['expected']} | {observed} | {_fmt(r['reaction_ms'])} | "
             f"{_fmt(r['balanced'])} | {_fmt(r['max_abs_pitch_deg'])} | "
-            f"{r['bad_torque_frames']} | {verdict} | {'; '.join(r['reasons'])} |")
+            f"{r['bad_torque_frames']} | {verdict} | "
+            + "; ".join(r["reasons"]).replace("|", "\\|") + " |")
     return "\n".join(lines) + "\n"
 
 
