@@ -196,7 +196,12 @@ def analyse_case(case: Case, mode: str, folder: Path, info: dict[str, Any]) -> d
                      float(info.get("wall_minus_mono_s", 0.0)), release_mono, case.duration_s)
     source = "controller trace" if changes else "bus CTRL_STATUS"
     states = changes or bus["states"]
-    onset = case.onset_s if case.faults else case.duration_s
+    # The onset as it happened (the logged start: a process fault starts when etwrv's thread
+    # got to it, a few ms late on a loaded host), else as planned.
+    events = [*emu_json.get("fault_events", []), *info.get("process_faults", [])]
+    starts = [e["t_s"] for e in events if e.get("event") == "start" and e.get("t_s") is not None]
+    ends = [e["t_s"] for e in events if e.get("event") == "end" and e.get("t_s") is not None]
+    onset = min(starts) if starts else (case.onset_s if case.faults else case.duration_s)
     outcome = plant_outcome(emu, onset, case.duration_s, dt_s)
     before = [s for s in states if s["t_s"] < onset - 0.5 * dt_s]
     after = [s for s in states if s["t_s"] >= onset - 0.5 * dt_s]
@@ -224,6 +229,7 @@ def analyse_case(case: Case, mode: str, folder: Path, info: dict[str, Any]) -> d
         "expect": case.lockstep_expect if mode == "lockstep" and case.lockstep_expect
         else case.expect, "row": case.row, "bound_ms": case.bound_ms,
         "pitch_margin_deg": case.pitch_margin_deg, "mode": mode, "onset_s": onset,
+        "planned_onset_s": case.onset_s, "fault_end_s": max(ends) if ends else None,
         "duration_s": case.duration_s, "states": states, "state_source": source,
         "final_state": states[-1]["state"] if states else "?",
         "fault_bits_after_onset": _bits(seen), "torque_cut_at_s": min(cut_at + idle_at)
