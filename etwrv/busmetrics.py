@@ -8,7 +8,9 @@ Set_Input_Torque frames that follow it (before the next TX3), as the recorder's 
 
 Bus load is computed from frame lengths with worst-case bit stuffing
 (:func:`etwrv_can.busload.frame_bits`), at 500 kbit/s and 1 Mbit/s, for the frame mix scaled to
-the control rate (in lockstep the wall-clock rate means nothing for a real bus).
+the control rate (in lockstep the wall-clock rate means nothing for a real bus). Lockstep's
+sample marker SIM_SYNC is counted in ``frames_by_id`` but not in the load: it is no frame of a
+vehicle's bus.
 
 Torque rate and bus load are taken over the *released* part of the log: from the sensor sample
 that the first Set_Input_Torque answers to the end. Before that the vehicle is on the stand and
@@ -41,6 +43,7 @@ def bus_metrics(
     """Compute the bus metrics of one log; keys are documented in docs/processes.md."""
     db = load_database()
     names = {m.frame_id: m.name for m in db.messages}
+    sim_sync = next(m.frame_id for m in db.messages if m.name == "SIM_SYNC")
     left_tq = left_node << 5 | SET_INPUT_TORQUE
     right_tq = right_node << 5 | SET_INPUT_TORQUE
     counts: Counter[int] = Counter()
@@ -62,6 +65,8 @@ def bus_metrics(
             last_t = t
             aid = msg.arbitration_id
             counts[aid] += 1
+            if aid == sim_sync:
+                continue
             n_bits = frame_bits(len(msg.data), msg.is_extended_id, worst_case=True)
             bits[aid] += n_bits
             cum_bits += n_bits
