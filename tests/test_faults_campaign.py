@@ -138,3 +138,20 @@ def test_run_fault_option_errors_are_one_line(args: list[str], message: str) -> 
     assert out.returncode == 2, out.stderr
     assert message in out.stderr and "Traceback" not in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_dask_gives_the_results_of_jobs(tmp_path: Path) -> None:
+    """--dask on a LocalCluster with two workers: the same lockstep results as --jobs."""
+    distributed = pytest.importorskip("distributed", reason="the cluster extra is not installed")
+    from etwrv.commands.faults import run_cases
+    from etwrv.faults.report import brief
+
+    cases = list(parse_matrix(__import__("tomllib").loads(SHORT)))[:2]
+    local = run_cases(cases, "lockstep", tmp_path / "jobs", jobs=2, progress=None)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        remote = run_cases(cases, "lockstep", tmp_path / "dask", progress=None,
+                           dask_address=cluster.scheduler_address)
+    assert [brief(r) for r in remote] == [brief(r) for r in local]
+    assert [r["folder"] for r in remote] == [str(tmp_path / "dask" / c.name) for c in cases]
