@@ -27,6 +27,22 @@ from typing import Any
 from plant_emulator.faults import FaultSpec
 
 _HOG = "import time\nend = time.monotonic() + {d}\nwhile time.monotonic() < end:\n    pass\n"
+# A stall is timed by a helper process of its own: in etwrv's process the bus recorder thread
+# holds the GIL, and a 20 ms wait there lasted 55-70 ms on a loaded host.
+_STALLER = """
+import os, signal, sys, time
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(60))
+except (OSError, AttributeError):
+    pass
+pid, duration_s = int(sys.argv[1]), float(sys.argv[2])
+sys.stdin.readline()
+t0 = time.monotonic()
+os.kill(pid, signal.SIGSTOP)
+time.sleep(duration_s)
+os.kill(pid, signal.SIGCONT)
+print(t0, time.monotonic(), flush=True)
+"""
 
 
 class ProcessFaults(threading.Thread):
@@ -41,6 +57,7 @@ class ProcessFaults(threading.Thread):
         self._poll_s = poll_s
         self._stop_event = threading.Event()
         self._hogs: list[subprocess.Popen[bytes]] = []
+        self._stallers: dict[int, subprocess.Popen[str]] = {}
         self.events: list[dict[str, Any]] = []
 
     def _log(self, spec: FaultSpec, event: str, t_s: float | None) -> None:
@@ -57,7 +74,13 @@ class ProcessFaults(threading.Thread):
         return None
 
     def run(self) -> None:
-        for spec in self.specs:
+        pid = self.pids.get("controller", 0)
+        for i, spec in enumerate(self.specs):  # ready before the onset
+            if spec.kind == "stall" and pid > 0:
+                self._stallers[i] = subprocess.Popen(
+                    [sys.executable, "-c", _STALLER, str(pid), repr(spec.duration_s or 0.0)],
+                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        for i, spec in enumerate(self.specs):
             now = self._wait_until(spec.start_s)
             if now is None:
                 return
@@ -68,16 +91,27 @@ class ProcessFaults(threading.Thread):
             self._log(spec, "start", now)
             try:
                 if spec.kind == "stall":
-                    os.kill(pid, signal.SIGSTOP)
-                    self._stop_event.wait(spec.duration_s or 0.0)
-                    os.kill(pid, signal.SIGCONT)
-                    self._log(spec, "end", self._time())
+                    self._stall(i, spec)
                 elif spec.kind == "kill":
                     os.kill(pid, signal.SIGKILL)
                 elif spec.kind == "hog":
                     self._start_hog(spec)
             except ProcessLookupError:
                 self._log(spec, "process gone", self._time())
+
+    def _stall(self, i: int, spec: FaultSpec) -> None:
+        staller = self._stallers[i]
+        assert staller.stdin is not None and staller.stdout is not None
+        staller.stdin.write("go\n")
+        staller.stdin.flush()
+        line = staller.stdout.readline().split()
+        staller.wait()
+        if len(line) == 2:  # the helper's own clock: when the stop and the resume happened
+            self.events[-1]["mono_s"] = round(float(line[0]), 6)
+            self._log(spec, "end", self._time())
+            self.events[-1]["mono_s"] = round(float(line[1]), 6)
+        else:
+            self._log(spec, "stall helper failed", self._time())
 
     def _start_hog(self, spec: FaultSpec) -> None:
         workers = int(spec.param("workers")) or (os.cpu_count() or 1)
@@ -92,6 +126,10 @@ class ProcessFaults(threading.Thread):
         if pid > 0 and any(spec.kind == "stall" for spec in self.specs):
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.kill(pid, signal.SIGCONT)
+        for staller in self._stallers.values():
+            if staller.poll() is None:
+                staller.kill()
+            staller.wait()
         for hog in self._hogs:
             if hog.poll() is None:
                 hog.kill()
