@@ -168,9 +168,11 @@ def main(args: argparse.Namespace) -> int:
             previous = json.loads((args.out / "faults.json").read_text())["header"]
         except (OSError, ValueError, KeyError):
             previous = {}
-        analysed = (f"re-analysed by `{header['command']}` at {header['code']}"
-                    f" ({header['wall_s']:.0f} s)")
-        header = {**header, **previous, "reanalysed": analysed}
+        what = "re-analysed, missing cases run," if args.resume else "re-analysed"
+        analysed = f"{what} by `{header['command']}` at {header['code']} ({header['wall_s']:.0f} s)"
+        before = previous.get("reanalysed")
+        header = {**header, **previous,
+                  "reanalysed": f"{before}; then {analysed}" if before else analysed}
     write_outputs(results, header, args.out, plots=not args.no_plots)
     n_pass = sum(1 for r in results if r["pass"])
     print(f"{n_pass} of {len(results)} cases pass ({header['wall_s']:.0f} s); wrote "
