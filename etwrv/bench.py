@@ -160,8 +160,8 @@ def bench_lockstep(echo_cycles: int = 2000) -> tuple[dict[str, float], dict[str,
     """fig4 in lockstep over the default bus, and the raw echo on a bus of the same kind."""
     from etwrv.bench_appwork import app_work_us
     from etwrv.bench_echo import echo_cycles_per_s
-    from etwrv.scenario import load_scenario
     from etwrv.twoprocess import configured_bus, embedded_bus_config, run_two_process
+    from plant_emulator.scenario import load_scenario
 
     scenario = load_scenario("fig4")
     config = configured_bus() or embedded_bus_config()
@@ -235,10 +235,11 @@ def run_benchmarks(realtime_s: float = 60.0, scale: float = 1.0,
     codec = bench_codec(scale)
     say("lockstep fig4 over the default bus, and the raw echo")
     lockstep, lock_details = bench_lockstep(max(200, int(2000 * scale)))
-    say(f"real time at {RATE_HZ:g} Hz: naive loop {realtime_s:g} s, then ours {realtime_s:g} s")
+    say(f"real time at {RATE_HZ:g} Hz: naive loop {realtime_s:g} s, then ours {realtime_s:g} s"
+        " periodic and sample-triggered")
     rt = bench_realtime(realtime_s)
     realtime = {k: rt[k] for k in ("rate_hz", "deadline_miss_rate", "jitter_us", "latency_us",
-                                   "naive_jitter_us")}
+                                   "sample_trigger_latency_us", "naive_jitter_us")}
     summary: dict[str, Any] = {
         "native_modules": native,
         "step_us": steps,

@@ -37,10 +37,10 @@ from etwrv.buslog import BusRecorder
 from etwrv.busmetrics import bus_metrics
 from etwrv.metrics import compute_metrics, interrupted_metrics
 from etwrv.plot import run_title
-from etwrv.runfiles import fault_names, join_traces, scenario_document
-from etwrv.scenario import Scenario
+from etwrv.runfiles import fault_names, join_traces
 from etwrv_can.cliargs import bus_error
 from etwrv_can.link import IMU_IDS, open_bus
+from plant_emulator.scenario import Scenario
 
 IMU_TX3_ID = IMU_IDS[-1]  # the last frame of a sample: one per published sample
 
@@ -211,7 +211,7 @@ def run_two_process(
     else:
         probe.shutdown()
     bus_args = bus_arguments(config)
-    (out / "scenario.json").write_text(json.dumps(scenario_document(scenario), indent=1))
+    (out / "scenario.json").write_text(json.dumps(scenario.to_document(), indent=1))
     rate = scenario.control_rate_hz
     py = sys.executable
     ctrl_cmd = [

@@ -75,11 +75,11 @@ def build_parser() -> argparse.ArgumentParser:
                    default=_app("vel_limit_turns_s"),
                    help="Set_Limits velocity limit [turn/s] (docs/processes.md: torque-mode "
                         "clamp)")
-    p.add_argument("--sensor-timeout-cycles", type=positive_int,
-                   default=default_of(SafetyConfig, "sensor_timeout_cycles"),
-                   help="sensor sample older than this many cycles -> sensor timeout [cycles]")
+    p.add_argument("--sensor-timeout-cycles", type=positive_int, default=None,
+                   help="IMU and encoder ride-through intervals [cycles]; default: "
+                        "SafetyConfig's, derived from the physics (docs/safety.md)")
     p.add_argument("--sync-timeout-s", type=positive_float, default=_app("sync_timeout_s"),
-                   help="sync trigger: no sample for this long -> sensor timeout [s, wall]")
+                   help="sync trigger: no SIM_SYNC for this long -> the emulator is gone [s, wall]")
     p.add_argument("--arming-timeout-s", type=positive_float,
                    default=default_of(SafetyConfig, "arming_timeout_s"),
                    help="both axes must reach closed loop within this time [s]")
@@ -113,6 +113,15 @@ def _error(message: str) -> int:
     return EXIT_BAD_ARGUMENTS
 
 
+def ride_through_args(cycles: int | None, rate_hz: float) -> dict[str, float]:
+    """SafetyConfig's ride-through intervals from ``--sensor-timeout-cycles`` (none: defaults)."""
+    if cycles is None:
+        return {}
+    if cycles < 1:
+        raise ValueError(f"--sensor-timeout-cycles must be >= 1, got {cycles}")
+    return {"imu_ride_through_s": cycles / rate_hz, "encoder_ride_through_s": cycles / rate_hz}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""
     args = build_parser().parse_args(argv)
@@ -125,7 +134,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         config = AppConfig(
             rate_hz=args.rate_hz, trigger=args.trigger, controller=args.controller,
             backend=args.backend, control=control,
-            safety=SafetyConfig(sensor_timeout_cycles=args.sensor_timeout_cycles,
+            safety=SafetyConfig(**ride_through_args(args.sensor_timeout_cycles, args.rate_hz),
                                 torque_limit_nm=control.torque_limit_nm,
                                 fall_limit_rad=control.fall_limit_rad,
                                 arming_timeout_s=args.arming_timeout_s),
@@ -135,6 +144,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             sync_timeout_s=args.sync_timeout_s,
             exit_on_safe=args.exit_on_safe, max_runtime_s=args.max_runtime_s,
             record_trace=args.trace_out is not None or args.stats_out is not None,
+            stats_path=args.stats_out, trace_path=args.trace_out,  # flushed while running
         )
     except (OSError, ValueError, tomllib.TOMLDecodeError) as exc:
         return _error(str(exc))

@@ -3,16 +3,27 @@ state on the bus, the controlled stop, and no allocation of ours per cycle (trac
 
 from __future__ import annotations
 
+import json
 import tracemalloc
+from pathlib import Path
+from typing import Any
 
 import can
 import pytest
 
 from etwrv_can.codec import Codec
 from etwrv_can.odrive import AxisState, Cmd
-from firmware_py.app import AppConfig, ControllerApp
+from firmware_py.app import TRACE_COLUMNS, AppConfig, ControllerApp
+from firmware_py.flush import Flusher
 from firmware_py.safety import LifeState
-from firmware_py.signals import FAULT_IMU_TIMEOUT, FAULT_RIDER_LOST
+from firmware_py.signals import (
+    FAULT_ENCODER_TIMEOUT,
+    FAULT_IMU_TIMEOUT,
+    FAULT_INTERNAL,
+    FAULT_PREDICTED,
+    FAULT_RIDER_LOST,
+    FAULT_RIDER_WARNING,
+)
 from plant_emulator.drive import DriveModel
 from plant_emulator.imu import ImuModel
 from plant_emulator.imu_tx import ImuTx
@@ -50,6 +61,7 @@ class Rig:
         self.imu.accel_z_m_s2 = 9.80665
         self.k = 0
         self.imu_on = True
+        self.enc_on = True
         self.rider_on = True
 
     def cycle(self) -> None:
@@ -59,8 +71,9 @@ class Rig:
         if k % 50 == 0:
             for axis in self.axes:
                 axis.publish_heartbeat()
-        for axis in self.axes:
-            axis.publish_estimates()
+        if self.enc_on:
+            for axis in self.axes:
+                axis.publish_estimates()
         if self.imu_on:
             self.to_ctrl.extend(self.imu_tx.encode(self.imu))
         if self.rider_on and k % 10 == 0:
@@ -96,25 +109,63 @@ def test_bring_up_reaches_running_and_sends_torque_every_cycle() -> None:
     assert {m.arbitration_id for m in rig.from_ctrl} >= torque_ids
 
 
-def test_lost_imu_gives_safe_torque_zero_idle_and_status_on_the_bus() -> None:
+def status_values(sent: list[tuple[int, bytes]]) -> Any:
+    status = Codec().frame("CTRL_STATUS")
+    status.decode([d for aid, d in sent if aid == 0x300][-1])
+    return status.values
+
+
+def torque_ids() -> set[int]:
+    return {n << 5 | Cmd.SET_INPUT_TORQUE for n in (0, 1)}
+
+
+def test_imu_gap_is_ridden_through_then_degraded_never_torque_off() -> None:
     rig = running_rig()
+    app = rig.app
+    ride_cycles = round(app.config.safety.imu_ride_through_s / DT)
     rig.imu_on = False
+    for _ in range(ride_cycles):
+        rig.cycle()
+        assert app.safety.state == LifeState.RUNNING  # on the prediction
+        assert {m.arbitration_id for m in rig.from_ctrl} >= torque_ids()
+    assert app.predicted_cycles == ride_cycles
     sent: list[tuple[int, bytes]] = []
-    for _ in range(5):
+    for _ in range(10):
         rig.cycle()
         sent += [(m.arbitration_id, bytes(m.data)) for m in rig.from_ctrl]
-        if rig.app.safety.latched:
-            break
+        assert {m.arbitration_id for m in rig.from_ctrl} >= torque_ids()  # still balancing
+    assert app.safety.state == LifeState.DEGRADED and app.safety.cause == FAULT_IMU_TIMEOUT
+    values = status_values(sent)
+    assert values.STATE == LifeState.DEGRADED
+    assert values.FAULT_CODE & FAULT_IMU_TIMEOUT and values.FAULT_CODE & FAULT_RIDER_WARNING
+    assert values.FAULT_CODE & FAULT_PREDICTED
+    rig.imu_on = True  # the IMU returns: used again, the ride still ends (latched DEGRADED)
+    rig.run(20)
+    assert app.safety.state == LifeState.DEGRADED
+    assert app.safety.cmd_out.speed_cmd_m_s == 0.0
+
+
+def test_both_sensors_lost_beyond_their_interval_is_safe_torque_zero_idle() -> None:
+    rig = running_rig()
+    rig.imu_on = False
+    rig.enc_on = False
+    sent: list[tuple[int, bytes]] = []
     app = rig.app
-    assert app.safety.state == LifeState.SAFE and app.safety.cause & FAULT_IMU_TIMEOUT
-    assert app.latched_cycle - app.last_sample_cycle == 3
+    for _ in range(200):
+        rig.cycle()
+        sent += [(m.arbitration_id, bytes(m.data)) for m in rig.from_ctrl]
+        if app.safety.latched:
+            break
+        assert app.safety.state == LifeState.RUNNING
+    ride_cycles = round(app.config.safety.imu_ride_through_s / DT)
+    assert app.safety.state == LifeState.SAFE
+    assert app.safety.cause == FAULT_IMU_TIMEOUT | FAULT_ENCODER_TIMEOUT
+    assert app.latched_cycle - app.last_sample_cycle == ride_cycles + 1
     db_ids = [aid for aid, _ in sent]
     for n in (0, 1):
         assert n << 5 | Cmd.SET_AXIS_STATE in db_ids  # IDLE requested
-    status = Codec().frame("CTRL_STATUS")
-    status.decode([d for aid, d in sent if aid == 0x300][-1])  # sent at once on entering SAFE
-    assert status.values.STATE == LifeState.SAFE
-    assert status.values.FAULT_CODE & FAULT_IMU_TIMEOUT
+    values = status_values(sent)  # sent at once on entering SAFE
+    assert values.STATE == LifeState.SAFE and values.FAULT_CODE & FAULT_IMU_TIMEOUT
     rig.run(60)  # the axes confirm IDLE; no torque is sent any more
     assert all(a.state == AxisState.IDLE for a in rig.axes)
     assert not any(m.arbitration_id & 0x1F == Cmd.SET_INPUT_TORQUE for m in rig.from_ctrl)
@@ -154,3 +205,90 @@ def test_cycle_allocates_nothing_of_ours() -> None:
         if "/firmware_py/" in s.traceback[0].filename and s.size_diff > 0
     ]
     assert sum(s.size_diff for s in grown) < 4096, [str(s) for s in grown]
+
+
+def test_receive_exception_is_counted_and_the_loop_goes_on() -> None:
+    app: ControllerApp
+
+    class FlakyBus:
+        def __init__(self) -> None:
+            self.calls = 0
+
+        def send(self, msg: can.Message) -> None:
+            pass
+
+        def recv(self, timeout: float) -> can.Message | None:
+            self.calls += 1
+            if self.calls >= 400:
+                app.request_stop()
+            if self.calls % 2:
+                raise can.CanOperationError("datagram of 7 bytes for DLC 8")
+            return None
+
+    bus = FlakyBus()
+    app = ControllerApp(bus, AppConfig())  # type: ignore[arg-type]
+    assert app.run() == 0  # ended by the stop request, not by the exceptions
+    assert app.rx_errors == 200
+    assert app.stats()["rx_errors"] == 200
+
+
+def test_a_controller_exception_is_said_on_the_bus_and_in_the_log(
+        caplog: pytest.LogCaptureFixture) -> None:
+    rig = running_rig()
+    app = rig.app
+
+    def broken(mono_s: float, cycle: int) -> None:
+        raise ZeroDivisionError("a bug")
+
+    app.loop._on_cycle = broken
+    app.loop._recv = lambda timeout: None
+    assert app.run() == 3
+    assert app.safety.state == LifeState.FAULT and app.safety.cause & FAULT_INTERNAL
+    values = status_values([(m.arbitration_id, bytes(m.data)) for m in rig.from_ctrl])
+    assert values.STATE == LifeState.FAULT and values.FAULT_CODE & FAULT_INTERNAL
+    assert "controller failed" in caplog.text
+
+
+@pytest.mark.slow
+def test_predicted_cycles_allocate_nothing_of_ours() -> None:
+    rig = running_rig()
+
+    def run_with_gaps(n: int) -> None:
+        for k in range(n):
+            rig.imu_on = k % 60 >= 30  # 60 ms IMU gaps (ride-through, predicted cycles)
+            rig.enc_on = k % 45 >= 10  # 20 ms encoder gaps, overlapping sometimes
+            rig.cycle()
+
+    run_with_gaps(300)
+    predicted = rig.app.predicted_cycles
+    tracemalloc.start()
+    before = tracemalloc.take_snapshot()
+    run_with_gaps(3000)
+    after = tracemalloc.take_snapshot()
+    tracemalloc.stop()
+    assert rig.app.safety.state == LifeState.RUNNING
+    assert rig.app.predicted_cycles - predicted > 1500  # the prediction paths ran
+    grown = [
+        s for s in after.compare_to(before, "filename")
+        if "/firmware_py/" in s.traceback[0].filename and s.size_diff > 0
+    ]
+    assert sum(s.size_diff for s in grown) < 4096, [str(s) for s in grown]
+
+
+def test_stats_and_trace_are_flushed_while_running(tmp_path: Path) -> None:
+    stats_path, trace_path = tmp_path / "stats.json", tmp_path / "trace.csv"
+    rig = Rig()
+    app = ControllerApp(rig.app.bus, AppConfig(stats_path=stats_path, trace_path=trace_path,
+                                              flush_interval_s=0.01))
+    rig.app = app
+    flusher = Flusher(app, stats_path, trace_path, 0.01)
+    flusher.start()
+    rig.run(300)  # the cycles run here, in this thread; the flusher writes meanwhile
+    flusher.flush()
+    rows = trace_path.read_text().splitlines()
+    assert rows[0].split(",") == list(TRACE_COLUMNS) and len(rows) == 1 + 300
+    assert json.loads(stats_path.read_text())["state"] == "RUNNING"  # written mid-run
+    rig.run(50)
+    flusher.stop()
+    assert len(trace_path.read_text().splitlines()) == 1 + 350
+    assert flusher.flushes >= 2

@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from etwrv_can.codec import Codec
 from etwrv_can.dbc import dbc_path, load_database
 from firmware_py import signals
+from firmware_py.safety import LifeState
 
 # The official ODrive 0.5.6 DBC, vendored beside the tests (tests/data/README.md: source, MIT).
 REFERENCE = Path(__file__).resolve().parent / "data" / "odrive-cansimple-0.5.6.dbc"
@@ -41,7 +42,7 @@ MENDED_UNITS = {("Set_Input_Vel", "Input_Vel"): "rev/s", ("Set_Input_Vel", "Inpu
 def test_dbc_is_found_and_loads() -> None:
     assert dbc_path().name == "etwrv.dbc"
     assert dbc_path().is_file()
-    assert len(DB.messages) == 62
+    assert len(DB.messages) == 63
 
 
 def test_cantools_dump_works() -> None:
@@ -152,7 +153,9 @@ def test_value_tables_present() -> None:
 def test_status_values_match_firmware_signals() -> None:
     st_msg = DB.get_message_by_name("CTRL_STATUS")
     states = _choices("CTRL_STATUS", "STATE")
-    assert states == {0: "INIT", 1: "ARMING", 2: "RUNNING", 3: "SAFE", 4: "FAULT", 5: "STOPPING"}
+    assert states == {0: "INIT", 1: "ARMING", 2: "RUNNING", 3: "SAFE", 4: "FAULT", 5: "STOPPING",
+                      6: "DEGRADED"}
+    assert states == {int(s): s.name for s in LifeState}
     faults = _choices("CTRL_STATUS", "FAULT_CODE")
     ours = {getattr(signals, n): n.removeprefix("FAULT_") for n in dir(signals)
             if n.startswith("FAULT_")}
@@ -189,7 +192,9 @@ def test_priorities() -> None:
     drive_max = max(v for k, v in ids.items() if k.startswith("Axis"))
     assert drive_max < ids["IMU_TX1"] < ids["IMU_TX2"] < ids["IMU_TX3"] < ids["RIDER_CMD"]
     assert ids["RIDER_CMD"] < ids["CTRL_STATUS"] < ids["PLANT_TRUTH"]
-    assert ids["PLANT_TRUTH"] == max(ids.values())
+    # SIM_SYNC, the lockstep sample marker (never on a vehicle's bus), ranks just below it.
+    assert ids["PLANT_TRUTH"] == max(v for k, v in ids.items() if k != "SIM_SYNC")
+    assert ids["SIM_SYNC"] == ids["PLANT_TRUTH"] + 1 == max(ids.values())
 
 
 def test_vendored_reference_is_the_official_file() -> None:

@@ -29,11 +29,11 @@ from etwrv.runfiles import (
     discard_run_folder,
     staging_folder,
 )
-from etwrv.scenario import Scenario, load_scenario
 from etwrv_can.cliargs import default_of
 from firmware_py.app import AppConfig
 from firmware_py.control.config import CONTROLLERS
 from firmware_py.fixed.select import BACKENDS
+from plant_emulator.scenario import Scenario, load_scenario
 
 MODES = ("inprocess", "lockstep", "realtime")
 DEFAULT_MODE = "lockstep"
@@ -67,6 +67,9 @@ def add_subparser(subparsers: Any) -> None:
                    help="two-process modes: file name of the bus recording in the run folder; "
                         "the extension picks python-can's format: .log candump, .asc, .blf, "
                         f".csv, ... (default {DEFAULT_BUS_LOG})")
+    p.add_argument("--fault", action="append", default=[], metavar="KIND:key=value,...",
+                   help="inject a fault (repeatable; beside the scenario's [[faults]]; "
+                        "docs/faults.md), e.g. gap:target=imu,start_s=1,duration_s=0.1")
     p.set_defaults(func=main)
 
 
@@ -134,10 +137,22 @@ def main(args: argparse.Namespace) -> int:
         from etwrv.bench_busload import check_bus_load
 
         check_bus_load(scenario.control_rate_hz, force=args.force)
+    from plant_emulator.faults import parse_fault_option
+
+    faults = (*scenario.faults, *(parse_fault_option(text) for text in args.fault))
+    if faults and args.mode == "inprocess":
+        raise ValueError("faults need --mode lockstep or realtime (the emulator plays them); "
+                         "drop --fault or choose a two-process mode")
     stage = staging_folder(out_dir)
     try:
-        metrics = run_to_dir(scenario, args.mode, args.controller, stage, args.backend,
-                             bus_log, progress=not args.quiet)
+        if faults:  # the emulator plays them; stall/hog/kill need etwrv's process control
+            from etwrv.faults.runner import run_with_faults
+
+            metrics = run_with_faults(scenario, faults, args.mode, args.controller, stage,
+                                      args.backend, bus_log)
+        else:
+            metrics = run_to_dir(scenario, args.mode, args.controller, stage, args.backend,
+                                 bus_log, progress=not args.quiet)
     except KeyboardInterrupt:
         _mark_interrupted(stage, scenario, args.mode, args.controller)
         previous = commit_run_folder(stage, out_dir)

@@ -1,0 +1,129 @@
+"""Ride-through, bus level: fig3 riding, both apps in lockstep with the emulator's fault injector
+(tests/lockstep_rig.py), one cycle per SIM_SYNC. The issue-16 bars for timing faults: no torque
+cut, max |pitch| within 1° of the same run without the fault, every torque finite and within
+±50 N·m; a long IMU gap ends in DEGRADED, still balancing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from lockstep_rig import RunResult, run_lockstep
+
+from firmware_py.safety import LifeState, SafetyConfig
+from firmware_py.signals import FAULT_IMU_TIMEOUT
+
+DURATION_S = 2.6
+START_S = 1.5  # riding, accelerating towards 0.8 m/s
+
+
+@pytest.fixture(scope="module")
+def baseline() -> RunResult:
+    return run_lockstep(duration_s=DURATION_S)
+
+
+def _check_balanced(run: RunResult, baseline: RunResult) -> None:
+    assert np.all(np.isfinite(run.torque_nm)) and np.max(np.abs(run.torque_nm)) <= 50.0
+    assert run.max_abs_pitch_deg <= baseline.max_abs_pitch_deg + 1.0
+    assert abs(run.speed_m_s[-1] - baseline.speed_m_s[-1]) < 0.1
+
+
+@pytest.mark.parametrize("fault", [
+    f"gap:target=imu,start_s={START_S},duration_s=0.1",
+    f"gap:target=encoders,start_s={START_S},duration_s=0.1",
+    f"gap:target=sensors,start_s={START_S},duration_s=0.1",
+    f"gap:target=imu,start_s={START_S},duration_s=0.2",
+    "loss:target=imu,start_s=0.5,duration_s=2.0,magnitude=20,per=sample,seed=4",
+    f"corrupt:target=imu,start_s={START_S},magnitude=10",
+    "jitter:target=sensors,start_s=1.0,duration_s=1.0,magnitude=3,seed=2",
+    "reorder:target=imu,start_s=1.0,duration_s=1.0,magnitude=3,seed=5",
+    "duplicate:target=all,start_s=1.0,duration_s=1.0",
+    f"freeze:target=imu,start_s={START_S},duration_s=0.05",
+])
+def test_timing_faults_are_ridden_through(fault: str, baseline: RunResult) -> None:
+    run = run_lockstep(faults=(fault,), duration_s=DURATION_S)
+    assert run.states_seen() == {"RUNNING"}, fault  # no torque cut, no degradation
+    assert run.ctrl.safety.fault == 0
+    _check_balanced(run, baseline)
+
+
+def test_prediction_is_counted_and_timing_apart_from_errors(baseline: RunResult) -> None:
+    run = run_lockstep(faults=(f"gap:target=imu,start_s={START_S},duration_s=0.1",
+                               "duplicate:target=imu,start_s=1.0,duration_s=0.2"),
+                       duration_s=DURATION_S)
+    assert run.ctrl.predicted_cycles >= 50
+    assert run.ctrl.imu.duplicate > 0 and run.ctrl.imu.errors_total == 0
+
+
+def test_fixed_backend_rides_through_the_same_gap(baseline: RunResult) -> None:
+    run = run_lockstep(faults=(f"gap:target=sensors,start_s={START_S},duration_s=0.1",),
+                       duration_s=DURATION_S, backend="fixed")
+    assert run.states_seen() == {"RUNNING"}
+    _check_balanced(run, baseline)
+
+
+def test_imu_gap_beyond_its_interval_is_degraded_and_still_balanced() -> None:
+    run = run_lockstep(faults=(f"gap:target=imu,start_s={START_S},duration_s=0.5",),
+                       duration_s=3.0)
+    assert run.states_seen() == {"RUNNING", "DEGRADED"}
+    assert run.ctrl.safety.state == LifeState.DEGRADED
+    assert run.max_abs_pitch_deg < 15.0  # upright (fall limit 30°)
+    assert np.all(np.isfinite(run.torque_nm)) and np.max(np.abs(run.torque_nm)) <= 50.0
+
+
+@pytest.mark.parametrize(("fault", "counter"), [
+    (f"spike:target=encoder_left,start_s={START_S},magnitude=1", "left_implausible"),
+    (f"spike:target=encoders,start_s={START_S},magnitude=10", "right_implausible"),
+    (f"spoof:target=heartbeat_left,start_s={START_S},magnitude=1", "left_hb_implausible"),
+    (f"nan:target=encoder_left,start_s={START_S},magnitude=3", "left_rx_nonfinite"),
+])
+def test_implausible_inputs_are_missing_samples_counted_by_name(
+        fault: str, counter: str, baseline: RunResult) -> None:
+    run = run_lockstep(faults=(fault,), duration_s=DURATION_S)
+    assert run.states_seen() == {"RUNNING"}, fault
+    assert run.ctrl.stats()["implausible"][counter] >= 1
+    _check_balanced(run, baseline)
+
+
+def test_a_drive_in_error_is_torque_off_within_a_heartbeat_period() -> None:
+    run = run_lockstep(faults=(f"drive_error:target=axis_left,start_s={START_S}",),
+                       duration_s=2.0)
+    assert run.ctrl.safety.state == LifeState.FAULT
+    fault_t = run.t_s[np.argmax(run.state == LifeState.FAULT)]
+    assert START_S <= fault_t <= START_S + 0.1 + 0.004  # the next heartbeat, then the cycle
+    after = run.t_s > fault_t
+    assert np.all(run.torque_nm[after] == 0.0)
+
+
+def _stopped_upright(run: RunResult, t_s: float, until_s: float) -> None:
+    """Stopped and upright from t_s until torque off (IDLE: then the chassis tips onto its
+    stop, as a vehicle does whose rider has stepped off)."""
+    during = (run.t_s >= t_s) & (run.t_s < until_s)
+    assert np.all(np.abs(run.pitch_rad[during]) < np.radians(12.0))
+    assert np.all(np.abs(run.speed_m_s[during]) < 0.1)
+
+
+def test_imu_lost_for_good_riding_stops_holds_upright_then_idle_after_the_hold() -> None:
+    # fig3 at 0.8 m/s, IMU gone for good at 3 s: DEGRADED on encoders + torque + model
+    # (wheel-rate Kalman filter, disturbance learnt while the IMU was there).
+    hold_s = 5.0
+    run = run_lockstep(faults=("gap:target=imu,start_s=3.0",), duration_s=14.0,
+                       safety=SafetyConfig(degraded_hold_s=hold_s))
+    assert run.speed_m_s[np.searchsorted(run.t_s, 3.0)] > 0.7  # it was riding
+    degraded = run.t_s[np.argmax(run.state == LifeState.DEGRADED)]
+    assert 3.19 <= degraded <= 3.21  # the 0.2 s interval
+    safe = run.t_s[np.argmax(run.state == LifeState.SAFE)]
+    assert run.ctrl.safety.state == LifeState.SAFE and run.ctrl.safety.cause == FAULT_IMU_TIMEOUT
+    stop_t = safe - hold_s  # standstill detected here, then held for hold_s
+    assert stop_t <= 7.0  # stopped within 4 s of the loss
+    _stopped_upright(run, stop_t, safe)
+    moving = (run.t_s >= 3.0) & (run.t_s < stop_t)
+    assert np.sum(run.speed_m_s[moving]) * 0.002 < 3.0  # the distance to standstill, m
+    assert np.max(np.abs(run.torque_nm)) <= 50.0
+
+
+def test_imu_lost_then_the_rider_disables_at_standstill_is_idle() -> None:
+    run = run_lockstep(faults=("gap:target=imu,start_s=3.0",), duration_s=10.0,
+                       rider_disable_at_s=8.0)
+    safe = run.t_s[np.argmax(run.state == LifeState.SAFE)]
+    assert run.ctrl.safety.state == LifeState.SAFE and 8.0 <= safe <= 8.4
+    _stopped_upright(run, 7.0, safe)
