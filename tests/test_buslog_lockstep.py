@@ -13,9 +13,9 @@ import can
 import pytest
 
 from etwrv.buslog import BusRecorder
-from etwrv.scenario import load_scenario
 from etwrv.twoprocess import run_two_process
 from etwrv_can.link import CTRL_STATUS_ID, IMU_IDS, RIDER_CMD_ID
+from plant_emulator.scenario import load_scenario
 
 PERIOD = 0.002
 HB0, EST0, EST1, TQ0, TQ1 = 0x001, 0x009, 0x029, 0x00E, 0x02E

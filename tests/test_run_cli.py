@@ -23,8 +23,8 @@ import pytest
 
 from etwrv.cli import main
 from etwrv.metrics import EXIT_BAD_ARGUMENTS, EXIT_FELL_OR_FAULT, EXIT_INTERRUPTED, EXIT_OK
-from etwrv.scenario import load_scenario
 from etwrv.twoprocess import bus_arguments, configured_bus
+from plant_emulator.scenario import load_scenario
 
 FIG4 = Path(__file__).resolve().parent.parent / "etwrv" / "scenarios" / "fig4.toml"
 
