@@ -181,6 +181,12 @@ class ControllerApp:
         elif aid == SIM_SYNC_ID:
             if self.sync and not msg.is_remote_frame:
                 self.sync_markers += 1
+                if self.sync_markers == 1 and self.loop.stats.cycles > 0:
+                    # Before any marker a complete sample is the trigger, and the emulator's
+                    # first marker follows that sample's frames: it closes the sample whose
+                    # cycle already ran, it is not a sample of its own (else every later
+                    # acknowledgement is one cycle ahead of its sample).
+                    self._sync_used = 1
         elif not self.left.on_frame(msg, now):
             self.right.on_frame(msg, now)
 
