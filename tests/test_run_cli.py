@@ -26,7 +26,7 @@ from etwrv.metrics import EXIT_BAD_ARGUMENTS, EXIT_FELL_OR_FAULT, EXIT_INTERRUPT
 from etwrv.twoprocess import bus_arguments, configured_bus
 from plant_emulator.scenario import load_scenario
 
-FIG4 = Path(__file__).resolve().parent.parent / "etwrv" / "scenarios" / "fig4.toml"
+FIG4 = Path(__file__).resolve().parent.parent / "plant_emulator" / "scenarios" / "fig4.toml"
 
 
 def _scenario(tmp_path: Path, name: str, duration_s: float = 1.0, f2: float = 0.0) -> Path:
