@@ -32,12 +32,17 @@ def section(runs: list[tuple[list[dict[str, Any]], dict[str, Any]]]) -> str:
              "outcome and every reason, is [faults-campaign.md](faults-campaign.md) (how the "
              "cases are built and judged: [faults.md](faults.md)). Expected reactions are the "
              "bars of the ride-through issue, so a failing case is the gap between those bars and "
-             "the firmware named in the header.", ""]
+             "the firmware named in the header. Lockstep SAFE trips with IMU_TIMEOUT + "
+             "ENCODER_TIMEOUT at times unrelated to the fault are the controller's own "
+             "wall-clock sync timeout on a loaded host ([faults.md](faults.md), known issue).",
+             ""]
     for results, header in runs:
         n_pass = sum(1 for r in results if r["pass"])
         lines += [f"`{header['command']}` ({header['mode']}; code {header['code']}; "
                   f"{header['date']}; {header['wall_s']:.0f} s wall with {header['jobs']} jobs): "
-                  f"**{n_pass} of {len(results)} cases pass**.", "",
+                  f"**{n_pass} of {len(results)} cases pass**."
+                  + (f" Verdicts {header['reanalysed']}." if header.get("reanalysed") else ""),
+                  "",
                   "| kind | pass | fail |", "|---|---|---|"]
         lines += [f"| {k} | {p} | {f} |" for k, p, f in summary_by_kind(results)]
         failed = [r for r in results if not r["pass"]]
