@@ -181,6 +181,10 @@ class ControllerApp:
         elif aid == SIM_SYNC_ID:
             if self.sync and not msg.is_remote_frame:
                 self.sync_markers += 1
+                if self.sync_markers == 1 and self.loop.stats.cycles:
+                    # The first marker closes the sample whose cycle already ran when it was
+                    # complete (before markers were known): used, not a second cycle.
+                    self._sync_used = 1
         elif not self.left.on_frame(msg, now):
             self.right.on_frame(msg, now)
 

@@ -95,6 +95,7 @@ def run_lockstep(scenario_name: str = "fig3", faults: tuple[str, ...] = (),
         if ctrl.sample_ready():
             ctrl.on_cycle(0.0, cycles)
             cycles += 1
+            ctrl.loop.stats.cycles = cycles  # as the loop counts them
         while outbox:
             emu.on_frame(outbox.popleft())
         if sim.released:
