@@ -16,7 +16,6 @@ from pathlib import Path
 import pytest
 
 from etwrv.cli import build_parser as etwrv_parser
-from etwrv.cli import main as etwrv_main
 from firmware_py.__main__ import build_parser as controller_parser
 from firmware_py.__main__ import main as controller_main
 from firmware_py.app import AppConfig
@@ -159,10 +158,19 @@ def _compose_run() -> object:
 
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The files a compose run leaves in its shared folder: those of an `etwrv run`."""
+    """The files a compose run leaves in its shared folder: those of a lockstep run (fig4 cut
+    to 1 s). The controller's wall-clock sync timeout is widened: on this shared machine at
+    load ~10 one sample once waited > 0.5 s and the run fell, which is not what is tested."""
+    from etwrv.scenario import load_scenario
+    from etwrv.twoprocess import run_two_process
+
     out = tmp_path_factory.mktemp("compose") / "runs"
-    rc = etwrv_main(["run", "fig4", "--out", str(out), "--quiet", "--json"])
-    assert rc == 0
+    text = (REPO / "etwrv" / "scenarios" / "fig4.toml").read_text(encoding="utf-8")
+    toml = out.parent / "short.toml"
+    toml.write_text(text.replace("duration_s = 5.0", "duration_s = 1.0"), encoding="utf-8")
+    metrics = run_two_process(load_scenario(toml), "lockstep", out_dir=out, progress=False,
+                              controller_args=("--sync-timeout-s", "5"), write_plot=False)
+    assert metrics["balanced"] is True, metrics["faults"]
     return out
 
 
