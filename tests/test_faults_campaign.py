@@ -155,3 +155,30 @@ def test_dask_gives_the_results_of_jobs(tmp_path: Path) -> None:
                            dask_address=cluster.scheduler_address)
     assert [brief(r) for r in remote] == [brief(r) for r in local]
     assert [r["folder"] for r in remote] == [str(tmp_path / "dask" / c.name) for c in cases]
+
+
+def _torque_off_result(states: list[tuple[str, float]]) -> dict[str, object]:
+    """A drive_dead result as analyse_case leaves it, with the given (state, t_s) changes."""
+    return {
+        "bad_torque_frames": 0, "controller_exit_early": None, "emulator_exit": 0,
+        "bus": {}, "mode": "lockstep", "onset_s": 3.01, "balanced": False, "fell_at_s": 3.7,
+        "states": [{"state": name, "t_s": t} for name, t in states],
+        "observed_state": states[1][0] if len(states) > 1 else states[0][0],
+        "reaction_ms": None, "final_state": states[-1][0], "final_speed_m_s": 0.0,
+        "drives_idle_at_s": [3.348, 3.01], "torque_cut_at_s": None,
+    }
+
+
+def test_torque_off_is_judged_on_the_cut_not_the_first_state_change() -> None:
+    """A dead drive: its estimates stop first (DEGRADED after the 0.2 s encoder interval), its
+    heartbeat timeout then gives FAULT; the row's bound is on the torque cut (352 ms)."""
+    from etwrv.faults.analyse import verdict
+
+    case = next(c for c in load_matrix() if c.name == "drive_dead-axis_right-permanent-riding")
+    assert case.bound_ms == 352
+    ok = _torque_off_result([("RUNNING", 0.0), ("DEGRADED", 3.208), ("FAULT", 3.348)])
+    assert verdict(case, ok, True, 3.01) == []
+    late = _torque_off_result([("RUNNING", 0.0), ("DEGRADED", 3.208), ("FAULT", 3.45)])
+    assert any("> bound 352 ms" in reason for reason in verdict(case, late, True, 3.01))
+    never = _torque_off_result([("RUNNING", 0.0), ("DEGRADED", 3.208)])
+    assert any("no SAFE/FAULT" in reason for reason in verdict(case, never, False, 3.01))

@@ -282,10 +282,17 @@ def verdict(case: Case, r: dict[str, Any], torque_cut: bool, onset: float) -> li
             reasons.append(f"not stopped (final speed {speed} m/s)")
     bound = case.bound_ms
     if expect == "torque_off":
-        if r["observed_state"] not in _CUT:
+        # The torque cut is judged, not the first state change: a dead drive's estimates stop
+        # (DEGRADED after the encoder interval) before its heartbeat timeout (FAULT).
+        onset_s = r["onset_s"]
+        cut = next((s for s in r["states"] if s["state"] in _CUT and s["t_s"] >= onset_s - 1e-3),
+                   None)
+        if cut is None:
             reasons.append(f"no SAFE/FAULT after the onset (observed {r['observed_state']})")
-        elif bound is not None and (r["reaction_ms"] is None or r["reaction_ms"] > bound):
-            reasons.append(f"reaction {r['reaction_ms']} ms > bound {bound:g} ms")
+        else:
+            cut_ms = round((cut["t_s"] - onset_s) * 1e3, 1)
+            if bound is not None and cut_ms > bound:
+                reasons.append(f"torque cut {cut_ms} ms after the onset > bound {bound:g} ms")
     if expect in ("torque_off", "watchdog_idle") and bound is not None:
         late = [x for x in r["drives_idle_at_s"] if x is None or (x - onset) * 1e3 > bound + 2.0]
         if late:
