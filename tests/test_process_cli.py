@@ -162,6 +162,7 @@ def finished_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     to 1 s). The controller's wall-clock sync timeout is widened: on this shared machine at
     load ~10 one sample once waited > 0.5 s and the run fell, which is not what is tested."""
     from etwrv.scenario import load_scenario
+
     from etwrv.twoprocess import run_two_process
 
     out = tmp_path_factory.mktemp("compose") / "runs"
