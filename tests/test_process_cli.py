@@ -122,7 +122,9 @@ def test_cli_defaults_are_the_dataclass_defaults() -> None:
                  "status_rate_hz", "vel_limit_turns_s", "sync_timeout_s", "max_runtime_s"):
         assert getattr(ctrl, name) == getattr(app, name), name
     assert ctrl.arming_timeout_s == safety.arming_timeout_s
-    assert ctrl.sensor_timeout_cycles == safety.sensor_timeout_cycles
+    # No --sensor-timeout-cycles: SafetyConfig's ride-through intervals, from the physics.
+    assert ctrl.sensor_timeout_cycles is None
+    assert safety.imu_ride_through_s == safety.encoder_ride_through_s == 0.2
     emu = emulator_parser().parse_args(["--scenario", "fig4"])
     cfg = EmulatorConfig()
     assert (emu.left_node, emu.right_node) == cfg.nodes
@@ -161,12 +163,12 @@ def finished_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The files a compose run leaves in its shared folder: those of a lockstep run (fig4 cut
     to 1 s). The controller's wall-clock sync timeout is widened: on this shared machine at
     load ~10 one sample once waited > 0.5 s and the run fell, which is not what is tested."""
-    from etwrv.scenario import load_scenario
+    from plant_emulator.scenario import load_scenario
 
     from etwrv.twoprocess import run_two_process
 
     out = tmp_path_factory.mktemp("compose") / "runs"
-    text = (REPO / "etwrv" / "scenarios" / "fig4.toml").read_text(encoding="utf-8")
+    text = (REPO / "plant_emulator" / "scenarios" / "fig4.toml").read_text(encoding="utf-8")
     toml = out.parent / "short.toml"
     toml.write_text(text.replace("duration_s = 5.0", "duration_s = 1.0"), encoding="utf-8")
     metrics = run_two_process(load_scenario(toml), "lockstep", out_dir=out, progress=False,

@@ -22,28 +22,32 @@ from pathlib import Path
 from typing import Any
 
 from etwrv.faults.matrix import Case, MatrixError, load_matrix
+from etwrv_can.cliargs import int_range, positive_int
 
 MODES = ("lockstep", "realtime")
 
 
 def add_subparser(subparsers: Any) -> None:
     """Register `faults`."""
-    p = subparsers.add_parser("faults", help="run the fault campaign (docs/faults.md)")
+    p = subparsers.add_parser("faults", help="run the fault campaign (docs/faults.md)",
+                              formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("matrix", nargs="?", default=None, type=Path,
                    help="campaign TOML (default: the shipped etwrv/faults/default.toml)")
-    p.add_argument("--mode", choices=MODES, default="lockstep")
+    p.add_argument("--mode", choices=MODES, default="lockstep",
+                   help="lockstep: the emulator is the clock, deterministic; realtime: both "
+                        "processes on their own clocks (where stall and hog mean something)")
     p.add_argument("--quick", action="store_true", help="only the cases marked quick")
     p.add_argument("--case", action="append", default=[], metavar="NAME",
                    help="only these cases (repeatable; a prefix selects several)")
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
-                   help="cases run in parallel (default: the number of cores)")
+    p.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1,
+                   help="cases run in parallel (the number of cores)")
     p.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="submit the cases to a Dask scheduler (pip install 'etwrv[cluster]')")
-    p.add_argument("--retries", type=int, default=2,
-                   help="repeats of a case invalid because something tripped before the "
-                        "onset (default 2)")
-    p.add_argument("--out", type=Path, default=Path("runs/faults"))
-    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--retries", type=int_range(0, 10), default=2,
+                   help="repeats of a case invalid because something tripped before the onset")
+    p.add_argument("--out", type=Path, default=Path("runs/faults"),
+                   help="campaign folder: one folder per case, faults.md, faults.json")
+    p.add_argument("--no-plots", action="store_true", help="no plot for a failed case")
     p.add_argument("--reanalyse", action="store_true",
                    help="run nothing: analyse the case folders in --out again (same matrix)")
     p.add_argument("--resume", action="store_true",
