@@ -71,8 +71,9 @@ def test_kill_and_hog() -> None:
     faults.start()
     assert proc.wait(timeout=10) == -9
     assert _wait(lambda: len(faults.events) == 2)
+    # The start is logged, then the workers are spawned: wait for them, not only for the log.
+    assert _wait(lambda: len(faults._hogs) == 2)
     hogs = list(faults._hogs)
-    assert len(hogs) == 2
     for hog in hogs:  # each ends by itself after its duration
         assert hog.wait(timeout=30) == 0
     faults.stop()
