@@ -4,11 +4,11 @@ After a warm-up, control steps of each backend (float, fixed) and 100,000 encode
 calls of the codec leave exactly zero net blocks allocated by the project's own code
 (tracemalloc snapshots filtered to the project's files, etwrv.bench_alloc.net_blocks: the
 step's numeric state values, replaced every cycle, are told apart from growth). A per-call
-object would leave one block per call. The float backend is traced over 100,000 steps; the
-fixed-point backend allocates a Python int per operation, which makes tracing ~20x dearer
-(7.8 ms a step, 13-15 min for 100,000 steps on the 2-core VM), so here it is traced over
-TRACED_STEPS (10,000); ETWRV_ALLOC_FULL=1 traces 100,000 (.ci/run's allocation tier does, in the
-background at nice 19; the test ID names the count). Both backends
+object would leave one block per call. Tracing is dear (100,000 float steps took 215 s in a
+loaded full run of 2026-12-16; the fixed-point backend, which allocates a Python int per
+operation, takes ~20x that per step), so here each backend is traced over TRACED_STEPS
+(10,000); ETWRV_ALLOC_FULL=1 traces 100,000 (.ci/run's allocation tier does, for both backends,
+in the background at nice 19; the test ID names the count). Both backends
 also run 100,000 steps under the untraced probe, the
 interpreter's whole block count (sys.getallocatedblocks), which stays within a few blocks
 whatever the number of steps. A profile hook and an object-graph walk show that no numpy array
@@ -35,7 +35,7 @@ from firmware_py.signals import Commands, Measurements, TorqueOutput
 N_STEPS = 100_000
 N_FRAMES = 100_000
 _FULL = os.environ.get("ETWRV_ALLOC_FULL") == "1"
-TRACED_STEPS = {b: N_STEPS if b == "float" or _FULL else 10_000 for b in BACKENDS}
+TRACED_STEPS = {b: N_STEPS if _FULL else 10_000 for b in BACKENDS}
 PERIOD = 97
 
 

@@ -8,7 +8,7 @@ initial parameters and reference shaping (docs/control.md section 7).
   case, and on every one of 40 noise seeds); with the paper's K_y = 5 the FBFN does (0.57 s
   against 0.69 s). Both orders are asserted, through the sweep's own code
   (etwrv/yaw_gain_sweep.py) too, so the claims in docs/control.md section 7 stay checked.
-- fig3's pitch and settle targets on every one of 12 noise seeds, with a margin (≤ 9.97°,
+- fig3's pitch and settle targets on every one of 40 noise seeds, with a margin (≤ 9.97°,
   ≤ 2.95 s), for both networks.
 - The speed RMS of a single run is mostly sensor noise. Single runs scatter by about 0.5 mm/s
   from seed to seed, and either controller may be lower by a few 0.1 mm/s. So "no worse" is
@@ -20,9 +20,12 @@ initial parameters and reference shaping (docs/control.md section 7).
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
+import multiprocessing
+import os
 import statistics
+from collections.abc import Iterable
+from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import pytest
@@ -39,13 +42,40 @@ SEEDS = {"fig3": range(1, 41), "fig4": range(1, 41)}
 MARGIN_M_S = 0.0005
 
 
-@functools.cache
-def _metrics(scenario: str, controller: str, case: str, seed: int) -> dict[str, Any]:
+Key = tuple[str, str, str, int]  # scenario, controller, case, seed
+_CACHE: dict[Key, dict[str, Any]] = {}
+
+
+def _run(key: Key) -> dict[str, Any]:
+    scenario, controller, case, seed = key
     sc = dataclasses.replace(load_scenario(scenario), seed=seed)
     if CASES[case]:
         sc = sc.with_plant(**CASES[case])
     result = run_inprocess(sc, controller)
     return compute_metrics(result.trace, sc, "inprocess", controller, faults=result.faults)
+
+
+def _prefetch(keys: Iterable[Key]) -> None:
+    """Run the missing closed loops, on every core: each run is a pure function of its key
+    (deterministic), so the order and the process do not change a metric."""
+    missing = [k for k in dict.fromkeys(keys) if k not in _CACHE]
+    workers = min(len(missing), os.cpu_count() or 1)
+    if workers <= 1:
+        _CACHE.update((k, _run(k)) for k in missing)
+        return
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        _CACHE.update(zip(missing, pool.map(_run, missing, chunksize=4), strict=True))
+
+
+def _metrics(scenario: str, controller: str, case: str, seed: int) -> dict[str, Any]:
+    key = (scenario, controller, case, seed)
+    _prefetch([key])
+    return _CACHE[key]
+
+
+def _prefetch_pairs(scenario: str, case: str, seeds: Iterable[int],
+                    controllers: Iterable[str] = ("fwnn", "fbfn")) -> None:
+    _prefetch((scenario, c, case, s) for s in seeds for c in controllers)
 
 
 def metric(scenario: str, controller: str, case: str, seed: int, key: str) -> float:
@@ -68,6 +98,7 @@ def test_upper_bound_flags_a_consistently_worse_controller() -> None:
 @pytest.mark.parametrize("scenario", ["fig3", "fig4"])
 def test_fwnn_speed_rms_no_worse_than_fbfn(scenario: str, case: str) -> None:
     key = "speed_rms_err_m_s"
+    _prefetch_pairs(scenario, case, SEEDS[scenario])
     diffs = [metric(scenario, "fwnn", case, s, key) - metric(scenario, "fbfn", case, s, key)
              for s in SEEDS[scenario]]
     assert upper_bound(diffs) <= MARGIN_M_S, (
@@ -85,6 +116,7 @@ def test_yaw_settle_fwnn_faster_with_the_default_gains(case: str) -> None:
 
 @pytest.mark.parametrize("case", list(CASES))
 def test_yaw_settle_fwnn_faster_on_every_noise_seed(case: str) -> None:
+    _prefetch_pairs("fig4", case, SEEDS["fig4"])
     for seed in SEEDS["fig4"]:
         fwnn = metric("fig4", "fwnn", case, seed, "yaw_settle_s")
         fbfn = metric("fig4", "fbfn", case, seed, "yaw_settle_s")
@@ -112,9 +144,10 @@ def test_yaw_settle_at_ky_7_through_the_sweep() -> None:
 @pytest.mark.parametrize("controller", ["fwnn", "fbfn"])
 @pytest.mark.parametrize("case", list(CASES))
 def test_fig3_targets_hold_on_every_noise_seed(controller: str, case: str) -> None:
-    """Pitch ≤ 10° and settle ≤ 3 s on seeds 1–12, not only on the shipped one (measured:
+    """Pitch ≤ 10° and settle ≤ 3 s on seeds 1–40, not only on the shipped one (measured:
     9.85–9.93° and 2.84–2.86 s at worst; before the feed-forward and the bumpless start, 3 of
     36 fwnn runs passed 10° and 1 passed 3 s)."""
+    _prefetch_pairs("fig3", case, SEEDS["fig3"], [controller])
     for seed in SEEDS["fig3"]:
         m = _metrics("fig3", controller, case, seed)
         assert m["max_abs_pitch_deg"] <= 9.97, (seed, m["max_abs_pitch_deg"])
