@@ -4,16 +4,48 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Final
+
+import numpy as np
 
 from firmware_py.control.config import ControlConfig
 from firmware_py.loop import TRIGGER_SYNC, TRIGGER_TIMER
 from firmware_py.safety import SafetyConfig
 from firmware_py.tiltback import TiltBackConfig
 
+# The controller trace's columns, by name and by index (Final ints: constants in a compiled
+# build); tests/test_controller_app.py checks that the two agree.
 TRACE_COLUMNS: tuple[str, ...] = (
     "mono_s", "cycle", "state", "est_pitch_rad", "est_speed_m_s", "est_yaw_rad", "fault",
     "torque_left_nm", "torque_right_nm", "latency_s",
 )
+COL_MONO_S: Final = 0
+COL_CYCLE: Final = 1
+COL_STATE: Final = 2
+COL_EST_PITCH_RAD: Final = 3
+COL_EST_SPEED_M_S: Final = 4
+COL_EST_YAW_RAD: Final = 5
+COL_FAULT: Final = 6
+COL_TORQUE_LEFT_NM: Final = 7
+COL_TORQUE_RIGHT_NM: Final = 8
+COL_LATENCY_S: Final = 9
+
+
+def fill_trace_row(row: np.ndarray, mono_s: float, cycle: int, state: int, pitch_rad: float,
+                   speed_m_s: float, yaw_rad: float, fault: int, torque_left_nm: float,
+                   torque_right_nm: float, latency_s: float) -> None:
+    """Write one controller trace row in place (real-time safe: no allocation of ours)."""
+    row[COL_MONO_S] = mono_s
+    row[COL_CYCLE] = cycle
+    row[COL_STATE] = state
+    row[COL_EST_PITCH_RAD] = pitch_rad
+    row[COL_EST_SPEED_M_S] = speed_m_s
+    row[COL_EST_YAW_RAD] = yaw_rad
+    row[COL_FAULT] = fault
+    row[COL_TORQUE_LEFT_NM] = torque_left_nm
+    row[COL_TORQUE_RIGHT_NM] = torque_right_nm
+    row[COL_LATENCY_S] = latency_s
+
 
 @dataclass(frozen=True)
 class AppConfig:

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from firmware_py.app_config import COL_LATENCY_S
 from firmware_py.safety import LifeState
 
 if TYPE_CHECKING:
@@ -16,7 +17,7 @@ if TYPE_CHECKING:
 def app_stats(app: ControllerApp) -> dict[str, Any]:
     """Counters and latencies for the stats file."""
     tr = app.trace()
-    lat = tr[:, 9] if len(tr) else np.zeros(0)
+    lat = tr[:, COL_LATENCY_S] if len(tr) else np.zeros(0)
     lat = lat[np.isfinite(lat)] * 1e6
     return {
         "trigger": app.config.trigger,
