@@ -28,18 +28,21 @@ from typing import Any
 import can
 
 from etwrv_can.codec import Codec
-from etwrv_can.link import (
+from etwrv_can.ids import (
     CTRL_STATUS_ID,
+    IMU_TX1_ID,
+    IMU_TX2_ID,
+    IMU_TX3_ID,
     PLANT_TRUTH_ID,
     RIDER_CMD_ID,
-    add_bus_arguments,
-    open_bus,
-    open_bus_from_args,
+    odrive_id,
 )
+from etwrv_can.link import add_bus_arguments, open_bus, open_bus_from_args
+from etwrv_can.odrive import Cmd
 
-IMU_TX3_ID = 0x17C
-SENSOR_IDS = (0x009, 0x029, 0x174, 0x178, IMU_TX3_ID)  # encoders L/R, IMU TX1–TX3
-TORQUE_IDS = (0x00E, 0x02E)
+_ENC = Cmd.GET_ENCODER_ESTIMATES
+SENSOR_IDS = (odrive_id(0, _ENC), odrive_id(1, _ENC), IMU_TX1_ID, IMU_TX2_ID, IMU_TX3_ID)
+TORQUE_IDS = (odrive_id(0, Cmd.SET_INPUT_TORQUE), odrive_id(1, Cmd.SET_INPUT_TORQUE))
 
 
 def sensor_frames(codec: Codec | None = None) -> list[can.Message]:

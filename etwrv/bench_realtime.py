@@ -38,8 +38,9 @@ from typing import Any
 import can
 import numpy as np
 
-from etwrv.bench_echo import IMU_TX3_ID, open_config_bus, start_helper, stop_helper
+from etwrv.bench_echo import open_config_bus, start_helper, stop_helper
 from etwrv_can.codec import Codec
+from etwrv_can.ids import IMU_TX3_ID
 from firmware_py.control.config import ControlConfig
 from firmware_py.fixed.select import make_control_step
 from firmware_py.loop import FixedStepLoop, apply_realtime_setup

@@ -26,10 +26,10 @@ from typing import Any
 
 import can
 
-from etwrv_can.link import IMU_IDS
+from etwrv_can.ids import IMU_TX1_ID as _TX1_ID
+from etwrv_can.ids import IMU_TX3_ID as _TX3_ID
 from etwrv_can.odrive import Cmd
 
-_TX1_ID, _TX3_ID = IMU_IDS[0], IMU_IDS[-1]
 _OPENING_CMDS = (Cmd.HEARTBEAT, Cmd.GET_ENCODER_ESTIMATES)
 
 

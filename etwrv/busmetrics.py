@@ -29,9 +29,8 @@ import numpy as np
 
 from etwrv_can.busload import frame_bits
 from etwrv_can.dbc import load_database
-
-IMU_TX3_ID = 0x17C
-SET_INPUT_TORQUE = 0x0E
+from etwrv_can.ids import IMU_TX3_ID, odrive_id
+from etwrv_can.odrive import Cmd
 
 
 def bus_metrics(
@@ -44,8 +43,8 @@ def bus_metrics(
     db = load_database()
     names = {m.frame_id: m.name for m in db.messages}
     sim_sync = next(m.frame_id for m in db.messages if m.name == "SIM_SYNC")
-    left_tq = left_node << 5 | SET_INPUT_TORQUE
-    right_tq = right_node << 5 | SET_INPUT_TORQUE
+    left_tq = odrive_id(left_node, Cmd.SET_INPUT_TORQUE)
+    right_tq = odrive_id(right_node, Cmd.SET_INPUT_TORQUE)
     counts: Counter[int] = Counter()
     bits: Counter[int] = Counter()
     first_t = last_t = None

@@ -65,10 +65,7 @@ EXIT_INTERRUPTED = 130  # Ctrl-C / SIGINT (128 + 2); metrics.json has "interrupt
 
 # Fault bits that mean something went wrong (FAULT_SATURATED is informational).
 _FAULT_NAMES = {
-    value: name[len("FAULT_"):].lower()
-    for name, value in vars(signals).items()
-    if name.startswith("FAULT_") and isinstance(value, int) and value not in (0,)
-    and name != "FAULT_SATURATED"
+    bit: name for bit, name in signals.fault_names().items() if bit != signals.FAULT_SATURATED
 }
 
 

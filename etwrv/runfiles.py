@@ -20,11 +20,7 @@ import numpy as np
 from etwrv.trace import COLUMNS, Trace
 from firmware_py import signals
 
-FAULT_BITS: dict[int, str] = {
-    value: name[len("FAULT_"):].lower()
-    for name, value in vars(signals).items()
-    if name.startswith("FAULT_") and name != "FAULT_NONE" and isinstance(value, int)
-}
+FAULT_BITS: dict[int, str] = signals.fault_names()
 
 
 def read_table(path: str | Path) -> dict[str, np.ndarray]:

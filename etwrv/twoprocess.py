@@ -39,10 +39,9 @@ from etwrv.metrics import compute_metrics, interrupted_metrics
 from etwrv.plot import run_title
 from etwrv.runfiles import fault_names, join_traces
 from etwrv_can.cliargs import bus_error
-from etwrv_can.link import IMU_IDS, open_bus
+from etwrv_can.ids import IMU_TX3_ID
+from etwrv_can.link import open_bus
 from plant_emulator.scenario import Scenario
-
-IMU_TX3_ID = IMU_IDS[-1]  # the last frame of a sample: one per published sample
 
 MODES = ("lockstep", "realtime")
 # python-can interfaces that live inside one process and so cannot join the two.

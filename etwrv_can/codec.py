@@ -29,7 +29,7 @@ import can
 from cantools.database.can import Database
 from cantools.database.can import Message as DbcMessage
 
-from etwrv_can.dbc import load_database
+from etwrv_can.dbc import shared_database
 
 FLT_MAX = 3.4028234663852886e38  # largest finite IEEE float32
 ODRIVE_CMD_BITS = 5  # CAN Simple: arbitration ID = node_id << 5 | cmd_id
@@ -276,7 +276,7 @@ class Codec:
     """All messages of the DBC, compiled once. Build one per process at start-up."""
 
     def __init__(self, db: Database | None = None) -> None:
-        self.database: Database = db if db is not None else load_database()
+        self.database: Database = db if db is not None else shared_database()
         self.layouts: dict[str, Layout] = {m.name: Layout(m) for m in self.database.messages}
         self.odrive_layouts: dict[str, Layout] = {
             name[len(ODRIVE_TEMPLATE_PREFIX):]: lay

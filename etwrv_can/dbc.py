@@ -9,6 +9,7 @@ from a source tree.
 
 from __future__ import annotations
 
+import functools
 import importlib.resources
 import pathlib
 
@@ -51,3 +52,10 @@ def load_database(path: pathlib.Path | None = None) -> Database:
     if not isinstance(db, Database):  # pragma: no cover - a .dbc always gives a CAN database
         raise TypeError(f"{path}: not a CAN database")
     return db
+
+
+@functools.cache
+def shared_database() -> Database:
+    """The DBC parsed once per process (:func:`load_database`), shared by the codec and
+    etwrv_can.ids; read it, never change it."""
+    return load_database()

@@ -26,6 +26,14 @@ import can.cli
 import can.util
 from can.typechecking import CanFilter
 
+from etwrv_can.ids import (
+    CTRL_STATUS_ID,
+    IMU_IDS,
+    PLANT_TRUTH_ID,
+    RIDER_CMD_ID,
+    SIM_SYNC_ID,
+    odrive_id,
+)
 from etwrv_can.odrive import Cmd
 
 DEFAULT_INTERFACE = "socketcan"
@@ -39,11 +47,6 @@ DRIVE_TO_HOST: tuple[Cmd, ...] = (
     Cmd.GET_ENCODER_ESTIMATES, Cmd.GET_ENCODER_COUNT, Cmd.GET_IQ, Cmd.GET_SENSORLESS_ESTIMATES,
     Cmd.GET_BUS_VOLTAGE_CURRENT, Cmd.GET_ADC_VOLTAGE, Cmd.GET_CONTROLLER_ERROR,
 )
-IMU_IDS: tuple[int, ...] = (0x174, 0x178, 0x17C)
-RIDER_CMD_ID = 0x1A0
-CTRL_STATUS_ID = 0x300
-PLANT_TRUTH_ID = 0x7F0
-SIM_SYNC_ID = 0x7F1  # lockstep only: the emulator's end-of-sample marker
 
 _BUS_KEYWORDS = ("channel", "interface", "bitrate", "fd", "data_bitrate", "timing")
 
@@ -120,15 +123,15 @@ def controller_filters(node_ids: Iterable[int]) -> list[CanFilter]:
     in ``BusABC.recv`` (udp_multicast, virtual), python-can tries them in this order; the kernel
     (SocketCAN) does not care."""
     nodes = list(node_ids)
-    estimates = [n << 5 | Cmd.GET_ENCODER_ESTIMATES for n in nodes]
-    rest = [n << 5 | cmd for n in nodes for cmd in DRIVE_TO_HOST
+    estimates = [odrive_id(n, Cmd.GET_ENCODER_ESTIMATES) for n in nodes]
+    rest = [odrive_id(n, cmd) for n in nodes for cmd in DRIVE_TO_HOST
             if cmd != Cmd.GET_ENCODER_ESTIMATES]
     return _exact([*IMU_IDS, *estimates, RIDER_CMD_ID, *rest, SIM_SYNC_ID])
 
 
 def emulator_filters(node_ids: Iterable[int]) -> list[CanFilter]:
     """Every frame addressed to the emulated nodes (host -> drive commands and RTR requests)."""
-    return [{"can_id": n << 5, "can_mask": NODE_MASK, "extended": False} for n in node_ids]
+    return [{"can_id": odrive_id(n, 0), "can_mask": NODE_MASK, "extended": False} for n in node_ids]
 
 
 def monitor_filters() -> list[CanFilter]:

@@ -38,6 +38,7 @@ import can
 import numpy as np
 
 from etwrv_can.frameio import FrameIO
+from etwrv_can.ids import LifeState
 from firmware_py.app_config import TRACE_COLUMNS, AppConfig, fill_trace_row
 from firmware_py.app_stats import app_stats
 from firmware_py.fixed.select import make_control_step
@@ -45,7 +46,7 @@ from firmware_py.flush import Flusher
 from firmware_py.hw import ControllerHardware
 from firmware_py.loop import TRIGGER_SYNC, TRIGGER_TIMER, FixedStepLoop
 from firmware_py.predictor import SamplePredictor
-from firmware_py.safety import LifeState, SafetyMonitor, saturate_torque_nm
+from firmware_py.safety import SafetyMonitor, saturate_torque_nm
 from firmware_py.signals import (
     FAULT_FALL,
     FAULT_INTERNAL,

@@ -7,8 +7,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from etwrv_can.ids import LifeState
 from firmware_py.app_config import COL_LATENCY_S
-from firmware_py.safety import LifeState
 
 if TYPE_CHECKING:
     from firmware_py.app import ControllerApp

@@ -23,7 +23,7 @@ import can
 
 from etwrv_can.codec import Codec
 from etwrv_can.frameio import FrameIO
-from etwrv_can.link import IMU_IDS, RIDER_CMD_ID, SIM_SYNC_ID
+from etwrv_can.ids import IMU_IDS, RIDER_CMD_ID, SIM_SYNC_ID
 from firmware_py.app_config import AppConfig
 from firmware_py.imu_reader import ImuReader
 from firmware_py.odrive_client import OdriveClient, OdriveClientConfig

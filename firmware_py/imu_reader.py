@@ -34,11 +34,11 @@ import can
 
 from etwrv_can.codec import Codec
 from etwrv_can.crc import crc8_sae_j1850
+from etwrv_can.ids import IMU_TX1_ID, IMU_TX2_ID, IMU_TX3_ID
 from firmware_py.signals import Measurements
 
 G_STANDARD = 9.80665
 RAD_PER_DEG = math.pi / 180.0
-IMU_TX1_ID, IMU_TX2_ID, IMU_TX3_ID = 0x174, 0x178, 0x17C
 REJECTIONS = ("bad_dlc", "bad_crc", "bad_status", "out_of_range")
 TIMING = ("duplicate", "late", "repeated_counter", "abandoned", "skewed")
 ASSEMBLY_SLOTS = 4  # samples assembled at once (slot = MSG_CNT mod 4)

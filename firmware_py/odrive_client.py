@@ -54,6 +54,7 @@ from enum import IntEnum
 import can
 
 from etwrv_can.codec import Codec, FrameCodec
+from etwrv_can.ids import odrive_id
 from etwrv_can.odrive import AxisState, Cmd, ControlMode, InputMode
 from firmware_py.signals import FAULT_DRIVE_ERROR, FAULT_HEARTBEAT_LOST, Measurements
 
@@ -159,7 +160,7 @@ class OdriveClient:
         self._clear = codec.odrive("Clear_Errors", n).encode()
         self._estop = codec.odrive("Estop", n).encode()
         self._rtr: dict[int, can.Message] = {
-            cmd: can.Message(arbitration_id=n << 5 | cmd, is_extended_id=False,
+            cmd: can.Message(arbitration_id=odrive_id(n, cmd), is_extended_id=False,
                              is_remote_frame=True, dlc=8)
             for cmd in (Cmd.GET_MOTOR_ERROR, Cmd.GET_ENCODER_ERROR, Cmd.GET_CONTROLLER_ERROR)
         }

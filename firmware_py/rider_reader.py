@@ -19,9 +19,9 @@ import can
 
 from etwrv_can.codec import Codec
 from etwrv_can.crc import crc8_sae_j1850
+from etwrv_can.ids import RIDER_CMD_ID
 from firmware_py.signals import Commands
 
-RIDER_CMD_ID = 0x1A0
 REJECTIONS = ("bad_dlc", "bad_crc", "out_of_range", "bad_counter")
 
 

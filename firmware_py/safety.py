@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import IntEnum
 
+from etwrv_can.ids import LifeState  # the CTRL_STATUS.STATE table, shared with the emulator
 from firmware_py.signals import (
     FAULT_DRIVE_ERROR,
     FAULT_ENCODER_TIMEOUT,
@@ -37,19 +37,6 @@ from firmware_py.signals import (
     Commands,
     Measurements,
 )
-
-
-class LifeState(IntEnum):
-    """The controller's life-cycle states; the numbers are the DBC's CTRL_STATUS.STATE table."""
-
-    INIT = 0
-    ARMING = 1
-    RUNNING = 2
-    SAFE = 3
-    FAULT = 4
-    STOPPING = 5
-    DEGRADED = 6
-
 
 # Bits whose reaction is FAULT (the rest of the torque-off bits give SAFE).
 _FAULT_STATE_BITS = (

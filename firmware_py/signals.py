@@ -8,6 +8,7 @@ by the adapter: wheel relative to chassis, wheel-forward positive, SI units.
 from __future__ import annotations
 
 import math
+import sys
 from typing import Final
 
 # Fault bits carried in the controller's status and returned by the control step.
@@ -29,6 +30,17 @@ FAULT_TIMING = 1 << 12  # a timing anomaly (late, skewed, duplicated, counter se
 FAULT_IMPLAUSIBLE = 1 << 13  # an implausible measurement was dropped this cycle
 FAULT_RX_ERROR = 1 << 14  # the bus interface raised on receive (counted, the loop goes on)
 FAULT_INTERNAL = 1 << 15  # the controller itself failed (an exception): FAULT, torque 0, IDLE
+
+
+def fault_names() -> dict[int, str]:
+    """Every FAULT_* bit of this module, by value, named as in the DBC's FAULT_CODE table but in
+    lower case ("fall", "imu_timeout"); FAULT_NONE left out. Not real-time (reflection)."""
+    module = sys.modules[__name__]  # a compiled build keeps its globals in the module too
+    return dict(sorted(
+        (value, name[len("FAULT_"):].lower())
+        for name, value in vars(module).items()
+        if name.startswith("FAULT_") and isinstance(value, int) and value != FAULT_NONE
+    ))
 
 
 # The slots of Measurements, by name (a compiled build's classes have no __slots__ attribute).

@@ -1,8 +1,8 @@
-"""Controller-status frame builder (CTRL_STATUS, 0x300). I/O-free, real-time safe.
+"""Controller-status frame builder (CTRL_STATUS). I/O-free, real-time safe.
 
 ``StatusTx.encode(state, fault_bits, cycle, overruns, pitch_rad, speed_m_s)`` -> the reused
 frame. ``state``: 0 INIT, 1 ARMING, 2 RUNNING, 3 SAFE, 4 FAULT, 5 STOPPING, 6 DEGRADED (the DBC
-value table; firmware_py.safety's life states). ``fault_bits``: the FAULT_* bits of
+value table: etwrv_can.ids.LifeState). ``fault_bits``: the FAULT_* bits of
 firmware_py.signals.
 ``cycle`` goes out modulo 4096, ``overruns`` saturates at 255, pitch (±2.047 rad, 1 mrad) and
 speed (±20.47 m/s, 1 cm/s) saturate to their fields; NaN goes out as 0.

@@ -21,7 +21,8 @@ from etwrv_can.cliargs import (
     package_version,
     positive_float,
 )
-from etwrv_can.link import CTRL_STATUS_ID, add_bus_arguments, emulator_filters, open_bus_from_args
+from etwrv_can.ids import CTRL_STATUS_ID
+from etwrv_can.link import add_bus_arguments, emulator_filters, open_bus_from_args
 from plant_emulator.app import MODES, EmulatorApp, EmulatorConfig, apply_realtime_priority
 from plant_emulator.faults import FaultSpec, parse_fault_option, parse_faults
 from plant_emulator.scenario import ScenarioError, load_scenario

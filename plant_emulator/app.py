@@ -38,7 +38,8 @@ from typing import Any
 import can
 
 from etwrv_can.codec import Codec
-from etwrv_can.link import CTRL_STATUS_ID, DRIVE_TO_HOST
+from etwrv_can.ids import CTRL_STATUS_ID, LifeState
+from etwrv_can.link import DRIVE_TO_HOST
 from etwrv_can.odrive import AxisState, Cmd
 from plant_emulator.fault_injector import FaultInjector
 from plant_emulator.faults import FaultSpec
@@ -55,8 +56,6 @@ HEARTBEAT_PERIOD_S = 0.1
 RIDER_PERIOD_S = 0.02
 TRUTH_PERIOD_S = 0.05  # a debug frame: 20 Hz keeps it off the control traffic's margin
 MAX_CATCH_UP_S = 0.02  # real time: a stall longer than this pauses the plant
-_INIT = 0  # CTRL_STATUS.STATE values (the DBC's table: firmware_py.safety.LifeState)
-_RUNNING = 2
 
 
 @dataclass(frozen=True)
@@ -223,9 +222,9 @@ class EmulatorApp:
         if not self._status.decode(msg.data):
             return
         state = self._status.values.STATE
-        if state == _INIT:
+        if state == LifeState.INIT:
             return
-        if state == _RUNNING:
+        if state == LifeState.RUNNING:
             self._controller_running = True
         acked_cycle = self._status.values.CYCLE_CNT
         if acked_cycle == self.k & 0xFFF:

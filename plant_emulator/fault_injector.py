@@ -36,7 +36,7 @@ import can
 
 from etwrv_can.crc import crc8_sae_j1850
 from etwrv_can.dbc import load_database
-from etwrv_can.link import IMU_IDS, RIDER_CMD_ID
+from etwrv_can.ids import IMU_IDS, ODRIVE_CMD_MASK, RIDER_CMD_ID, odrive_id
 from etwrv_can.odrive import Cmd
 from plant_emulator.faults import FaultSpec
 
@@ -116,9 +116,10 @@ class FaultInjector:
         self.lockstep = lockstep
         self._db = load_database()
         self._by_id = {m.frame_id: m for m in self._db.messages}
-        enc = tuple(n << 5 | Cmd.GET_ENCODER_ESTIMATES for n in nodes)
-        hb = tuple(n << 5 | Cmd.HEARTBEAT for n in nodes)
-        drive_out = tuple(frozenset(n << 5 | c for c in range(32)) for n in nodes)
+        enc = tuple(odrive_id(n, Cmd.GET_ENCODER_ESTIMATES) for n in nodes)
+        hb = tuple(odrive_id(n, Cmd.HEARTBEAT) for n in nodes)
+        drive_out = tuple(frozenset(odrive_id(n, c) for c in range(ODRIVE_CMD_MASK + 1))
+                          for n in nodes)
         self._targets: dict[str, frozenset[int]] = {
             "imu": frozenset(IMU_IDS), "encoders": frozenset(enc),
             "encoder_left": frozenset(enc[:1]), "encoder_right": frozenset(enc[1:]),
@@ -347,13 +348,13 @@ class FaultInjector:
 
     def _spoofed_heartbeat(self, spec: FaultSpec) -> can.Message:
         node = self.nodes[0 if spec.target.endswith("left") else 1]
-        frame = self._by_id.get(node << 5 | Cmd.HEARTBEAT) or self._by_id[Cmd.HEARTBEAT]
+        frame = self._by_id.get(odrive_id(node, Cmd.HEARTBEAT)) or self._by_id[Cmd.HEARTBEAT]
         data = frame.encode({
             "Axis_Error": int(spec.param("axis_error")),
             "Axis_State": int(spec.param("axis_state")),
             "Motor_Error_Flag": 0, "Encoder_Error_Flag": 0, "Controller_Error_Flag": 0,
             "Trajectory_Done_Flag": 1}, strict=False)
-        return can.Message(arbitration_id=node << 5 | Cmd.HEARTBEAT, data=data,
+        return can.Message(arbitration_id=odrive_id(node, Cmd.HEARTBEAT), data=data,
                            is_extended_id=False)
 
     def _send_malformed(self, mode: str) -> None:

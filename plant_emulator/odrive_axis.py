@@ -42,6 +42,7 @@ from collections.abc import Callable
 import can
 
 from etwrv_can.codec import Codec, FrameCodec, SignalValues
+from etwrv_can.ids import odrive_id
 from etwrv_can.odrive import (
     ALWAYS_ANSWERED,
     CMD_NAMES,
@@ -165,9 +166,8 @@ class OdriveAxisEmulator:
 
     def _move_to(self, node_id: int) -> None:
         self.node_id = node_id
-        base = node_id << 5
         for fc in self._tx_codecs:
-            fc.set_arbitration_id(base | (fc.arbitration_id & 0x1F))
+            fc.set_arbitration_id(odrive_id(node_id, fc.arbitration_id))
 
     def _go_idle(self) -> None:
         self.state = AxisState.IDLE

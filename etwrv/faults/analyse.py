@@ -32,6 +32,7 @@ import numpy as np
 from etwrv.faults.matrix import EXPECTATIONS, Case
 from etwrv.runfiles import FAULT_BITS, read_table
 from etwrv_can.dbc import load_database
+from etwrv_can.ids import odrive_id
 from etwrv_can.odrive import Cmd
 
 TORQUE_LIMIT_NM = 50.0
@@ -112,7 +113,7 @@ def bus_checks(folder: Path, nodes: tuple[int, int], lockstep: bool, release_sam
                dt_s: float, wall_minus_mono_s: float, release_mono_s: float | None,
                end_t_s: float = math.inf) -> dict[str, Any]:
     """Torque frames and CTRL_STATUS states on the bus log (see the module docstring)."""
-    torque_ids = {n << 5 | Cmd.SET_INPUT_TORQUE for n in nodes}
+    torque_ids = {odrive_id(n, Cmd.SET_INPUT_TORQUE) for n in nodes}
     out: dict[str, Any] = {"torque_frames": 0, "nonfinite": 0, "over_limit": 0,
                            "after_latch_nonzero": 0, "states": [], "frames": 0}
     path = folder / "bus.log"

@@ -37,12 +37,11 @@ from etwrv.twoprocess import (
     bus_arguments,
     embedded_bus_config,
 )
-from etwrv_can.dbc import load_database
+from etwrv_can.ids import SIM_SYNC_ID
 from plant_emulator.faults import FaultSpec
 from plant_emulator.scenario import Scenario
 
 _RELEASED = re.compile(r"released sample=(\d+) mono_s=([0-9.]+)")
-SIM_SYNC_ID = load_database().get_message_by_name("SIM_SYNC").frame_id
 
 
 class _ScenarioClock:
