@@ -79,7 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="IMU and encoder ride-through intervals [cycles]; default: "
                         "SafetyConfig's, derived from the physics (docs/safety.md)")
     p.add_argument("--sync-timeout-s", type=positive_float, default=_app("sync_timeout_s"),
-                   help="sync trigger: no SIM_SYNC for this long -> the emulator is gone [s, wall]")
+                   help="sync trigger (lockstep) only: no SIM_SYNC for this long -> the emulator "
+                        "is gone -> SAFE [s, wall]; long, so that a stalled host does not end "
+                        "a lockstep run (the timer trigger detects silence by the sensor "
+                        "ride-through instead)")
     p.add_argument("--arming-timeout-s", type=positive_float,
                    default=default_of(SafetyConfig, "arming_timeout_s"),
                    help="both axes must reach closed loop within this time [s]")

@@ -68,7 +68,12 @@ class AppConfig:
     # 1/6 N·m/(turn/s) a limit of 50 turns/s caps the torque at 8.3 N·m. 400 turns/s keeps that
     # clamp above the 50 N·m torque limit.
     vel_limit_turns_s: float = 400.0
-    sync_timeout_s: float = 0.5
+    # Sync trigger (lockstep) only: no SIM_SYNC for this long of wall time -> the emulator is
+    # gone -> SAFE. In lockstep the plant waits for the controller, so a long wait costs no
+    # balance; it only has to outlast a loaded host stalling a process (0.5 s latched SAFE in
+    # runs on the 2-core VM). The timer trigger never uses it: there the sensor ride-through
+    # intervals (SafetyConfig) detect a silent emulator or drive.
+    sync_timeout_s: float = 5.0
     exit_on_safe: bool = False
     exit_grace_s: float = 0.05
     max_runtime_s: float | None = None

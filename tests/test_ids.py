@@ -19,8 +19,9 @@ DB = load_database()  # a parse of its own, not the shared_database() that ids.p
 
 
 def _choices(message: str, signal: str) -> dict[int, str]:
-    sig = DB.get_message_by_name(message).get_signal_by_name(signal)
-    return {int(k): str(v) for k, v in sig.choices.items()}
+    choices = DB.get_message_by_name(message).get_signal_by_name(signal).choices
+    assert choices is not None, (message, signal)
+    return {int(k): str(v) for k, v in choices.items()}
 
 
 @pytest.mark.parametrize(("const", "message"), [
