@@ -3,7 +3,10 @@
 * range-checked ``argparse`` types: a bad value is argparse's one-line usage error, exit 2;
 * :func:`default_of`: a CLI default read from the dataclass field, never restated;
 * :func:`package_version`: the one version, from the installed package's metadata;
-* :func:`bus_error`: why a bus did not open, and what to do, on one line.
+* :func:`bus_error`: why a bus did not open, and what to do, on one line;
+* :func:`process_parser`, :func:`add_drive_arguments`, :func:`usage_error`: what both process
+  command lines (controller, emulator) share, as ``can.cli.add_bus_arguments`` gives every
+  python-can tool the same bus options.
 
 No I/O at import; nothing here touches a bus.
 """
@@ -14,10 +17,14 @@ import argparse
 import dataclasses
 import errno
 import math
+import sys
 from importlib import metadata
 from typing import Any
 
+from etwrv_can.link import add_bus_arguments
+
 DISTRIBUTION = "etwrv"
+EXIT_BAD_ARGUMENTS = 2  # also: the bus cannot be opened (the exit codes: docs/processes.md)
 
 
 def _number(text: str) -> float:
@@ -111,3 +118,37 @@ def bus_error(exc: BaseException, interface: str | None, channel: object = None)
     text = str(exc).strip() or exc.__class__.__name__
     return (f"cannot open {where}: {text} "
             "(check -i/-c/--bus-kwargs, CAN_INTERFACE/CAN_CHANNEL/CAN_CONFIG and can.conf)")
+
+
+NODE_ID = int_range(0, 63)  # CAN Simple's 6 node bits; the codec refuses the ones that collide
+
+
+def process_parser(prog: str, description: str, epilog: str) -> argparse.ArgumentParser:
+    """A process's parser: every default shown in ``--help``, ``--version``, python-can's bus
+    options (``can.cli.add_bus_arguments``)."""
+    p = argparse.ArgumentParser(prog=prog, description=description, epilog=epilog,
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--version", action="version", version=f"{prog} {package_version()}")
+    add_bus_arguments(p)
+    return p
+
+
+def add_drive_arguments(parser: argparse.ArgumentParser, nodes: tuple[int, int],
+                        directions: tuple[int, int]) -> None:
+    """The two ODrive axes: ``--left-node/--right-node`` (0..63) and
+    ``--left-direction/--right-direction`` (1 or -1), defaults given by the caller (read from
+    its dataclass)."""
+    parser.add_argument("--left-node", type=NODE_ID, default=nodes[0],
+                        help="ODrive node ID of the left axis")
+    parser.add_argument("--right-node", type=NODE_ID, default=nodes[1],
+                        help="ODrive node ID of the right axis")
+    parser.add_argument("--left-direction", type=int, choices=(1, -1), default=directions[0],
+                        help="sign from motor-positive to wheel-forward, left axis")
+    parser.add_argument("--right-direction", type=int, choices=(1, -1), default=directions[1],
+                        help="sign from motor-positive to wheel-forward, right axis")
+
+
+def usage_error(prog: str, message: str) -> int:
+    """Print ``PROG: error: message`` (one line, stderr); return the bad-arguments exit status."""
+    print(f"{prog}: error: {message}", file=sys.stderr)
+    return EXIT_BAD_ARGUMENTS

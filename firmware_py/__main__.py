@@ -13,14 +13,15 @@ from pathlib import Path
 from typing import Any
 
 from etwrv_can.cliargs import (
+    add_drive_arguments,
     bus_error,
     default_of,
-    int_range,
-    package_version,
     positive_float,
     positive_int,
+    process_parser,
+    usage_error,
 )
-from etwrv_can.link import add_bus_arguments, controller_filters, open_bus_from_args
+from etwrv_can.link import controller_filters, open_bus_from_args
 from firmware_py.app import AppConfig
 from firmware_py.control.config import CONTROLLERS, ControlConfig
 from firmware_py.fixed.select import BACKENDS
@@ -29,8 +30,6 @@ from firmware_py.safety import SafetyConfig
 
 LOG = logging.getLogger("firmware_py")
 PROG = "etwrv-controller"
-EXIT_BAD_ARGUMENTS = 2  # also: the bus cannot be opened (the exit codes: docs/processes.md)
-NODE_ID = int_range(0, 63)  # CAN Simple's 6 node bits; the codec refuses the ones that collide
 
 
 def _app(name: str) -> Any:
@@ -38,16 +37,13 @@ def _app(name: str) -> Any:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The controller's command line (every default read from AppConfig / SafetyConfig)."""
-    p = argparse.ArgumentParser(
-        prog=PROG,
-        description="Balance controller firmware for the two-wheeled vehicle, on CAN.",
-        epilog="Exit status: 0 orderly stop, 2 bad arguments or no bus, 3 ended by a fault "
-               "(docs/processes.md).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-    )
-    p.add_argument("--version", action="version", version=f"{PROG} {package_version()}")
-    add_bus_arguments(p)
+    """The controller's command line (every default read from AppConfig / SafetyConfig; the
+    selectors' choices are the values of their StrEnums, which AppConfig turns the strings
+    into)."""
+    p = process_parser(
+        PROG, "Balance controller firmware for the two-wheeled vehicle, on CAN.",
+        "Exit status: 0 orderly stop, 2 bad arguments or no bus, 3 ended by a fault "
+        "(docs/processes.md).")
     p.add_argument("--trigger", choices=TRIGGERS, default=_app("trigger"),
                    help="timer: own clock at --rate-hz; sync: one cycle per sensor sample "
                         "(lockstep)")
@@ -60,15 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", type=Path, default=None,
                    help="ControlConfig as TOML (a [control] table or top level) or JSON; "
                         "default: ControlConfig's defaults")
-    p.add_argument("--left-node", type=NODE_ID, default=_app("left_node"),
-                   help="ODrive node ID of the left axis")
-    p.add_argument("--right-node", type=NODE_ID, default=_app("right_node"),
-                   help="ODrive node ID of the right axis")
-    p.add_argument("--left-direction", type=int, choices=(1, -1), default=_app("left_direction"),
-                   help="sign from motor-positive to wheel-forward, left axis")
-    p.add_argument("--right-direction", type=int, choices=(1, -1),
-                   default=_app("right_direction"),
-                   help="sign from motor-positive to wheel-forward, right axis")
+    add_drive_arguments(p, (_app("left_node"), _app("right_node")),
+                        (_app("left_direction"), _app("right_direction")))
     p.add_argument("--status-rate-hz", type=positive_float, default=_app("status_rate_hz"),
                    help="CTRL_STATUS rate [Hz], at most --rate-hz")
     p.add_argument("--vel-limit-turns-s", type=positive_float,
@@ -112,8 +101,7 @@ def load_control_config(path: Path | None) -> ControlConfig:
 
 
 def _error(message: str) -> int:
-    print(f"{PROG}: error: {message}", file=sys.stderr)
-    return EXIT_BAD_ARGUMENTS
+    return usage_error(PROG, message)
 
 
 def ride_through_args(cycles: int | None, rate_hz: float) -> dict[str, float]:
@@ -138,9 +126,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             rate_hz=args.rate_hz, trigger=args.trigger, controller=args.controller,
             backend=args.backend, control=control,
             safety=SafetyConfig(**ride_through_args(args.sensor_timeout_cycles, args.rate_hz),
-                                torque_limit_nm=control.torque_limit_nm,
-                                fall_limit_rad=control.fall_limit_rad,
-                                arming_timeout_s=args.arming_timeout_s),
+                                arming_timeout_s=args.arming_timeout_s),  # limits: control's
             left_node=args.left_node, right_node=args.right_node,
             left_direction=args.left_direction, right_direction=args.right_direction,
             status_rate_hz=args.status_rate_hz, vel_limit_turns_s=args.vel_limit_turns_s,

@@ -85,7 +85,7 @@ class ControllerApp:
         self.out = TorqueOutput()
         self.step = make_control_step(config.control, config.controller, config.backend)
         self.safety = SafetyMonitor(config.safety, self.period_s)
-        self.torque_limit_nm = min(config.safety.torque_limit_nm, config.control.torque_limit_nm)
+        self.torque_limit_nm = config.control.torque_limit_nm  # the owner (AppConfig)
         self._status_every = max(1, round(config.rate_hz / config.status_rate_hz))
         self.loop = FixedStepLoop(
             recv=hw.recv, on_frame=self.on_frame, on_cycle=self.on_cycle,
@@ -324,6 +324,8 @@ class ControllerApp:
         self.stop_requested = True
         if self.safety.state in (LifeState.INIT, LifeState.ARMING):
             self.loop.request_stop()
+        elif self.sync:
+            self.loop.request_cycle()  # SAFE now, not after the sync timeout
 
     def run(self) -> int:
         """Run until stopped; return 0 (orderly) or 3 (ended by a fault)."""

@@ -2,19 +2,21 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Final
 
 import numpy as np
 
-from firmware_py.control.config import ControlConfig
-from firmware_py.loop import TRIGGER_SYNC, TRIGGER_TIMER
+from firmware_py.control.config import ControlConfig, Controller
+from firmware_py.fixed.select import Backend
+from firmware_py.loop import Trigger
 from firmware_py.safety import SafetyConfig
 from firmware_py.tiltback import TiltBackConfig
 
 # The controller trace's columns, by name and by index (Final ints: constants in a compiled
-# build); tests/test_controller_app.py checks that the two agree.
+# build); tests/test_app_structure.py checks that the two agree.
 TRACE_COLUMNS: tuple[str, ...] = (
     "mono_s", "cycle", "state", "est_pitch_rad", "est_speed_m_s", "est_yaw_rad", "fault",
     "torque_left_nm", "torque_right_nm", "latency_s",
@@ -52,9 +54,11 @@ class AppConfig:
     """Everything the controller process is configured with (the CLI fills it)."""
 
     rate_hz: float = 500.0
-    trigger: str = TRIGGER_TIMER
-    controller: str = "fwnn"
-    backend: str = "float"  # control-step arithmetic: "float" or "fixed" (Q-format)
+    trigger: Trigger = Trigger.TIMER
+    controller: Controller = Controller.FWNN
+    backend: Backend = Backend.FLOAT  # control-step arithmetic (FIXED: the Q-format twin)
+    # The limits (torque, fall) are ControlConfig's; __post_init__ copies them into the
+    # SafetyConfig (whose own limit fields must be left at their defaults or agree).
     control: ControlConfig = field(default_factory=ControlConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     tiltback: TiltBackConfig = field(default_factory=TiltBackConfig)
@@ -90,8 +94,16 @@ class AppConfig:
     def __post_init__(self) -> None:
         if not (10.0 <= self.rate_hz <= 10000.0):
             raise ValueError(f"rate_hz must be in [10, 10000], got {self.rate_hz!r}")
-        if self.trigger not in (TRIGGER_TIMER, TRIGGER_SYNC):
+        if self.trigger not in tuple(Trigger):
             raise ValueError(f"trigger must be timer or sync, got {self.trigger!r}")
+        # A plain string names the same member: keep the enum (frozen: object.__setattr__).
+        object.__setattr__(self, "trigger", Trigger(self.trigger))
+        for name, enum in (("controller", Controller), ("backend", Backend)):
+            value = getattr(self, name)
+            if value not in tuple(enum):
+                raise ValueError(f"{name} must be one of {', '.join(enum)}, got {value!r}")
+            object.__setattr__(self, name, enum(value))
+        self._own_limits()
         if not (0.0 < self.status_rate_hz <= self.rate_hz):
             raise ValueError("status_rate_hz must be in (0, rate_hz]")
         if self.left_node == self.right_node or not (
@@ -101,3 +113,18 @@ class AppConfig:
         if not 0.01 <= self.flush_interval_s <= 3600.0:
             raise ValueError(f"flush_interval_s must be in [0.01, 3600], got "
                              f"{self.flush_interval_s!r}")
+
+    def _own_limits(self) -> None:
+        """SafetyConfig's torque and fall limits are ControlConfig's (one owner): copied in; a
+        SafetyConfig limit set to another value than its default and ControlConfig's is
+        refused, naming both."""
+        safety, control, default = self.safety, self.control, SafetyConfig()
+        for name in ("torque_limit_nm", "fall_limit_rad"):
+            given, owner = getattr(safety, name), getattr(control, name)
+            if given not in (owner, getattr(default, name)):
+                raise ValueError(f"SafetyConfig.{name} = {given!r} disagrees with "
+                                 f"ControlConfig.{name} = {owner!r}: the limits are "
+                                 "ControlConfig's; set them there")
+        object.__setattr__(self, "safety", dataclasses.replace(
+            safety, torque_limit_nm=control.torque_limit_nm,
+            fall_limit_rad=control.fall_limit_rad))

@@ -41,13 +41,22 @@ import logging
 import os
 import time
 from collections.abc import Callable
+from enum import StrEnum
 from typing import Any
 
 LOG = logging.getLogger(__name__)
 
-TRIGGER_TIMER = "timer"
-TRIGGER_SYNC = "sync"
-TRIGGERS = (TRIGGER_TIMER, TRIGGER_SYNC)
+class Trigger(StrEnum):
+    """What starts a cycle: ``timer`` (the sample, the timer the deadline) or ``sync`` (one cycle
+    per SIM_SYNC marker: lockstep)."""
+
+    TIMER = "timer"
+    SYNC = "sync"
+
+
+TRIGGER_TIMER = Trigger.TIMER
+TRIGGER_SYNC = Trigger.SYNC
+TRIGGERS: tuple[str, ...] = tuple(t.value for t in Trigger)
 
 _MCL_CURRENT = 1
 _MCL_FUTURE = 2
@@ -180,10 +189,16 @@ class FixedStepLoop:
         self.deadline_margin = float(deadline_margin)
         self.stats = LoopStats()
         self._stop = False
+        self._cycle_now = False
 
     def request_stop(self) -> None:
         """Ask the loop to return after the current cycle (safe from a signal handler)."""
         self._stop = True
+
+    def request_cycle(self) -> None:
+        """Sync trigger: run the next cycle within ``wait_interval_s`` without its sample (safe
+        from a signal handler), so that an orderly stop does not wait for the sync timeout."""
+        self._cycle_now = True
 
     @property
     def stopping(self) -> bool:
@@ -295,18 +310,20 @@ class FixedStepLoop:
                 self._on_cycle(clock(), stats.cycles)
                 stats.cycles += 1
         give_up = clock() + timeout
+        interval = self.wait_interval_s  # how soon a request_cycle() is seen
         while not self._stop:
             now = clock()
             remaining = give_up - now
             if remaining > 0.0:
-                frame = recv(remaining)
+                frame = recv(remaining if remaining < interval else interval)
                 now = clock()
                 if frame is not None:
                     on_frame(frame, now)
-                if not ready():
+                if not ready() and not self._cycle_now:
                     continue
-            else:
+            elif not self._cycle_now:
                 stats.sync_timeouts += 1
+            self._cycle_now = False
             self._on_cycle(now, stats.cycles)
             stats.cycles += 1
             give_up = clock() + timeout

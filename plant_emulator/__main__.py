@@ -14,23 +14,22 @@ from typing import Any
 from can.typechecking import CanFilter
 
 from etwrv_can.cliargs import (
+    add_drive_arguments,
     bus_error,
     default_of,
-    int_range,
     nonnegative_float,
-    package_version,
     positive_float,
+    process_parser,
+    usage_error,
 )
 from etwrv_can.ids import CTRL_STATUS_ID
-from etwrv_can.link import add_bus_arguments, emulator_filters, open_bus_from_args
+from etwrv_can.link import emulator_filters, open_bus_from_args
 from plant_emulator.app import MODES, EmulatorApp, EmulatorConfig, apply_realtime_priority
 from plant_emulator.faults import FaultSpec, parse_fault_option, parse_faults
 from plant_emulator.scenario import ScenarioError, load_scenario
 
 LOG = logging.getLogger("plant_emulator")
 PROG = "etwrv-emulator"
-EXIT_BAD_ARGUMENTS = 2  # also: the bus cannot be opened (the exit codes: docs/processes.md)
-NODE_ID = int_range(0, 63)  # CAN Simple's 6 node bits; the codec refuses the ones that collide
 
 
 def _cfg(name: str) -> Any:
@@ -39,31 +38,17 @@ def _cfg(name: str) -> Any:
 
 def build_parser() -> argparse.ArgumentParser:
     """The emulator's command line (every default read from EmulatorConfig)."""
-    p = argparse.ArgumentParser(
-        prog=PROG,
-        description="Two ODrive axes, an IMU and the rider over the vehicle dynamics, on CAN.",
-        epilog="Exit status: 0 the scenario played to its end, 2 bad arguments or no bus, 3 the "
-               "controller never armed / was never heard (docs/processes.md).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-    )
-    p.add_argument("--version", action="version", version=f"{PROG} {package_version()}")
-    add_bus_arguments(p)
+    p = process_parser(
+        PROG, "Two ODrive axes, an IMU and the rider over the vehicle dynamics, on CAN.",
+        "Exit status: 0 the scenario played to its end, 2 bad arguments or no bus, 3 the "
+        "controller never armed / was never heard (docs/processes.md).")
     p.add_argument("--scenario", required=True,
                    help="shipped name (fig3, fig4), a .toml file or a run's scenario.json")
     p.add_argument("--mode", choices=MODES, default=_cfg("mode"),
                    help="realtime: physics on its own clock; lockstep: the emulator is the clock")
     p.add_argument("--out", type=Path, default=None,
                    help="folder for emulator_trace.csv and emulator.json; default: none written")
-    nodes = _cfg("nodes")
-    directions = _cfg("directions")
-    p.add_argument("--left-node", type=NODE_ID, default=nodes[0],
-                   help="ODrive node ID of the left axis")
-    p.add_argument("--right-node", type=NODE_ID, default=nodes[1],
-                   help="ODrive node ID of the right axis")
-    p.add_argument("--left-direction", type=int, choices=(1, -1), default=directions[0],
-                   help="sign from motor-positive to wheel-forward, left axis")
-    p.add_argument("--right-direction", type=int, choices=(1, -1), default=directions[1],
-                   help="sign from motor-positive to wheel-forward, right axis")
+    add_drive_arguments(p, _cfg("nodes"), _cfg("directions"))
     p.add_argument("--watchdog-timeout-s", type=positive_float,
                    default=_cfg("watchdog_timeout_s"),
                    help="axis watchdog: no Set_Input_Torque for this long -> IDLE [s]")
@@ -91,8 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _error(message: str) -> int:
-    print(f"{PROG}: error: {message}", file=sys.stderr)
-    return EXIT_BAD_ARGUMENTS
+    return usage_error(PROG, message)
 
 
 # Why the emulator ended without playing the scenario, and what to check (exit 3).

@@ -13,7 +13,7 @@ from firmware_py.__main__ import build_parser
 from firmware_py.app import ControllerApp
 from firmware_py.app_config import TRACE_COLUMNS, AppConfig, fill_trace_row
 from firmware_py.hw import ControllerHardware
-from firmware_py.loop import TRIGGER_SYNC
+from firmware_py.loop import TRIGGER_SYNC, FixedStepLoop
 
 
 class ListIO:
@@ -86,3 +86,54 @@ def test_lockstep_sync_timeout_default_outlasts_a_stalled_host() -> None:
     assert action.default == 5.0
     app = ControllerApp(ListIO(), cfg)
     assert app.loop.sync_timeout_s == 5.0
+
+
+def test_a_stop_in_lockstep_does_not_wait_for_the_sync_timeout() -> None:
+    """request_cycle() (an orderly stop under the sync trigger) runs the next cycle within
+    wait_interval_s of the loop's clock, not after sync_timeout_s, and is no sync timeout."""
+    clock_s = [0.0]
+    cycles: list[float] = []
+    ready = [True]  # the first sample is complete: its cycle runs, then nothing more arrives
+
+    def recv(timeout: float) -> can.Message | None:
+        clock_s[0] += timeout  # the loop's clock (not wall time): each wait runs out
+        if clock_s[0] >= 1.0 and len(cycles) == 1:
+            loop.request_cycle()  # as ControllerApp.request_stop does from SIGTERM
+        return None
+
+    def on_cycle(now_s: float, cycle: int) -> None:
+        cycles.append(now_s)
+        ready[0] = False
+        if cycle == 1:
+            loop.request_stop()
+
+    loop = FixedStepLoop(recv=recv, on_frame=lambda msg, t: None, on_cycle=on_cycle,
+                         period_s=0.002, trigger=TRIGGER_SYNC, sample_ready=lambda: ready[0],
+                         clock=lambda: clock_s[0], sync_timeout_s=5.0, freeze_gc=False)
+    loop.run()
+    assert len(cycles) == 2
+    assert 1.0 <= cycles[1] <= 1.0 + loop.wait_interval_s + 1e-9
+    assert loop.stats.sync_timeouts == 0
+
+
+def test_the_sync_timeout_still_fires_without_a_request() -> None:
+    clock_s = [0.0]
+    cycles: list[float] = []
+    ready = [True]
+
+    def recv(timeout: float) -> can.Message | None:
+        clock_s[0] += timeout
+        return None
+
+    def on_cycle(now_s: float, cycle: int) -> None:
+        cycles.append(now_s)
+        ready[0] = False
+        if cycle == 1:
+            loop.request_stop()
+
+    loop = FixedStepLoop(recv=recv, on_frame=lambda msg, t: None, on_cycle=on_cycle,
+                         period_s=0.002, trigger=TRIGGER_SYNC, sample_ready=lambda: ready[0],
+                         clock=lambda: clock_s[0], sync_timeout_s=5.0, freeze_gc=False)
+    loop.run()
+    assert len(cycles) == 2 and abs(cycles[1] - cycles[0] - 5.0) < 1e-6
+    assert loop.stats.sync_timeouts == 1

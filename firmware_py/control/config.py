@@ -12,9 +12,20 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import Any
 
-CONTROLLERS = ("fwnn", "fbfn", "lqr")
+
+class Controller(StrEnum):
+    """The control laws (docs/control.md): the FWNN sliding-mode pair, its fixed-basis twin, the
+    LQR baseline."""
+
+    FWNN = "fwnn"
+    FBFN = "fbfn"
+    LQR = "lqr"
+
+
+CONTROLLERS: tuple[str, ...] = tuple(c.value for c in Controller)
 
 
 @dataclass(frozen=True)
@@ -26,7 +37,7 @@ class ControlConfig:
     track_width_m: float = 0.6
     imu_mount_x_m: float = 0.0
     imu_mount_z_m: float = 0.3
-    # Limits.
+    # Limits: the one owner (firmware_py.app_config.AppConfig copies them into SafetyConfig).
     torque_limit_nm: float = 50.0  # per wheel
     fall_limit_rad: float = math.radians(30.0)
     speed_cmd_limit_m_s: float = 3.0
