@@ -137,3 +137,45 @@ def test_the_sync_timeout_still_fires_without_a_request() -> None:
     loop.run()
     assert len(cycles) == 2 and abs(cycles[1] - cycles[0] - 5.0) < 1e-6
     assert loop.stats.sync_timeouts == 1
+
+
+def test_selectors_are_strenums_of_their_owners() -> None:
+    from firmware_py.control.config import CONTROLLERS, Controller
+    from firmware_py.fixed.select import BACKENDS, Backend
+    from firmware_py.loop import TRIGGERS, Trigger
+
+    cfg = AppConfig(trigger="sync", controller="lqr", backend="fixed")  # type: ignore[arg-type]
+    assert cfg.trigger is Trigger.SYNC and cfg.controller is Controller.LQR
+    assert cfg.backend is Backend.FIXED
+    assert CONTROLLERS == ("fwnn", "fbfn", "lqr") and BACKENDS == ("float", "fixed")
+    assert TRIGGERS == ("timer", "sync")
+    args = build_parser().parse_args(["--controller", "fbfn"])
+    assert AppConfig(controller=args.controller).controller is Controller.FBFN
+    for name, bad in (("controller", "pid"), ("backend", "double"), ("trigger", "irq")):
+        try:
+            AppConfig(**{name: bad})  # type: ignore[arg-type]
+        except ValueError as exc:
+            assert name in str(exc) and bad in str(exc)
+        else:
+            raise AssertionError(f"{name}={bad!r} accepted")
+
+
+def test_control_config_owns_the_limits() -> None:
+    import math
+
+    import pytest
+
+    from firmware_py.control.config import ControlConfig
+    from firmware_py.safety import SafetyConfig
+
+    control = ControlConfig(torque_limit_nm=30.0, fall_limit_rad=math.radians(20.0))
+    cfg = AppConfig(control=control)
+    assert cfg.safety.torque_limit_nm == 30.0
+    assert cfg.safety.fall_limit_rad == control.fall_limit_rad
+    app = ControllerApp(ListIO(), cfg)
+    assert app.torque_limit_nm == 30.0
+    assert app.safety.config.fall_limit_rad == control.fall_limit_rad
+    with pytest.raises(ValueError, match=r"SafetyConfig.torque_limit_nm = 20.0 .*ControlConfig"):
+        AppConfig(control=control, safety=SafetyConfig(torque_limit_nm=20.0))
+    agreeing = AppConfig(control=control, safety=SafetyConfig(torque_limit_nm=30.0))
+    assert agreeing.safety.torque_limit_nm == 30.0
