@@ -14,8 +14,8 @@ import sys
 import tomllib
 from collections.abc import Sequence
 
+from etwrv.analysis.metrics import EXIT_BAD_ARGUMENTS, EXIT_INTERRUPTED
 from etwrv.commands.console import say
-from etwrv.metrics import EXIT_BAD_ARGUMENTS, EXIT_INTERRUPTED
 from etwrv_can.cliargs import package_version
 
 # Each entry is a module in etwrv.commands exposing add_subparser(subparsers), which registers

@@ -1,7 +1,7 @@
 """The plant side of the closed loop, written once: vehicle, two drives, IMU, stand, disturbances.
 
 I/O-free and clock-free. The emulator process (:class:`plant_emulator.plant_sim.PlantSim`, which
-adds the two ODrive axes on top), the in-process runner (etwrv/inprocess.py) and the physics
+adds the two ODrive axes on top), the in-process runner (etwrv/runners/inprocess.py) and the physics
 benchmark (plant_emulator/bench.py) all drive this one object, so they integrate the same way.
 
 One control period (:meth:`Plant.advance`): each drive turns its last torque command into
@@ -40,7 +40,7 @@ from plant_emulator.scenario import Scenario
 PLANT_SUBSTEPS: Final = 4
 
 # The columns of a run's trace, written once here (the emulator writes the plant's side of it;
-# etwrv.trace.Trace uses the same tuple for in-process and two-process runs).
+# etwrv.analysis.trace.Trace uses the same tuple for in-process and two-process runs).
 RUN_COLUMNS: tuple[str, ...] = (
     "t_s",
     "speed_cmd_m_s",

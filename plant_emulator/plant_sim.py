@@ -4,7 +4,8 @@ I/O-free; :mod:`plant_emulator.app` owns the bus and the clock. :class:`PlantSim
 :class:`plant_emulator.plant.Plant` (vehicle, drives, IMU, stand, disturbances, trace truth)
 whose drives are answered on the bus by two :class:`OdriveAxisEmulator` (``axes``): a drive's
 torque command is whatever the controller last sent to its axis, and zero unless the axis is in
-CLOSED_LOOP_CONTROL. ``advance`` is Plant.advance (the same integration as etwrv/inprocess.py).
+CLOSED_LOOP_CONTROL. ``advance`` is Plant.advance (the same integration as
+etwrv/runners/inprocess.py).
 """
 
 from __future__ import annotations
@@ -84,7 +85,7 @@ class PlantSim(Plant):
 
     def trace_row(self, row: list[float], mono_s: float) -> None:
         """Fill one trace row (TRACE_COLUMNS) for the sample at the current time; the
-        estimate and fault columns are the controller's (joined later, etwrv.runfiles)."""
+        estimate and fault columns are the controller's (joined later, etwrv.runners.runfiles)."""
         self.fill_truth(row)
         row[COL_TORQUE_LEFT_NM] = self.commanded_wheel_torque_nm(0)
         row[COL_TORQUE_RIGHT_NM] = self.commanded_wheel_torque_nm(1)

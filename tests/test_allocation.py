@@ -2,7 +2,7 @@
 
 After a warm-up, control steps of each backend (float, fixed) and 100,000 encode and decode
 calls of the codec leave exactly zero net blocks allocated by the project's own code
-(tracemalloc snapshots filtered to the project's files, etwrv.bench_alloc.net_blocks: the
+(tracemalloc snapshots filtered to the project's files, etwrv.bench.alloc.net_blocks: the
 step's numeric state values, replaced every cycle, are told apart from growth). A per-call
 object would leave one block per call. The float backend is traced over 100,000 steps; the
 fixed-point backend allocates a Python int per operation, which makes tracing ~20x dearer
@@ -24,8 +24,8 @@ from collections.abc import Callable
 
 import pytest
 
-from etwrv.bench import step_driver
-from etwrv.bench_alloc import STATE_NOISE_BLOCKS, net_blocks, numpy_use, process_blocks
+from etwrv.bench.alloc import STATE_NOISE_BLOCKS, net_blocks, numpy_use, process_blocks
+from etwrv.bench.suite import step_driver
 from etwrv_can.codec import Codec
 from firmware_py.control import fwnn
 from firmware_py.control.config import ControlConfig
@@ -48,7 +48,7 @@ COMPILED = isinstance(fwnn.__loader__, importlib.machinery.ExtensionFileLoader)
 
 
 def _driver(backend: str) -> tuple[Callable[[], None], Callable[[], None], list[object]]:
-    """One step on the next row of etwrv.bench's varying input stream, a rewind, the roots."""
+    """One step on the next row of etwrv.bench.suite's varying input stream, a rewind, the roots."""
     one, rewind, roots = step_driver(make_control_step(ControlConfig(), "fwnn", backend))
     assert isinstance(roots[1], Measurements) and isinstance(roots[2], Commands)
     assert isinstance(roots[3], TorqueOutput)

@@ -12,14 +12,14 @@ from typing import Any
 
 import pytest
 
-from etwrv.bench import DT_S, input_stream
-from etwrv.bench_busload import (
+from etwrv.bench.reference import NumpyReferenceStep
+from etwrv.bench.suite import DT_S, input_stream
+from etwrv_can.busguard import (
     BusLoadError,
     check_bus_load,
     configured_bus_load,
     configured_frames,
 )
-from etwrv.bench_reference import NumpyReferenceStep
 from etwrv_can.busload import frame_bits
 from firmware_py.control.config import ControlConfig
 from firmware_py.control.step import ControlStep
@@ -143,9 +143,9 @@ def test_run_command_applies_the_guard(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def test_app_work_measures_both_sides_of_a_running_closed_loop() -> None:
-    """The lockstep share of our code (etwrv.bench_appwork): both apps back to back, the
+    """The lockstep share of our code (etwrv.bench.appwork): both apps back to back, the
     vehicle released and the controller RUNNING; too few samples to get there is refused."""
-    from etwrv.bench_appwork import app_work_us
+    from etwrv.bench.appwork import app_work_us
 
     work = app_work_us("fig4", samples=200, warmup=300)
     assert set(work) == {"emulator", "controller", "sum"}

@@ -24,7 +24,7 @@ import cantools
 import pytest
 
 from etwrv.commands.run import run_to_dir
-from etwrv.twoprocess import bus_arguments, embedded_bus_config, run_two_process
+from etwrv.runners.twoprocess import bus_arguments, embedded_bus_config, run_two_process
 from etwrv_can.dbc import dbc_path
 from etwrv_can.link import open_bus
 from firmware_py.signals import FAULT_ENCODER_TIMEOUT, FAULT_IMU_TIMEOUT
@@ -259,7 +259,7 @@ class TestUdpMulticast(BusTests):
 
     @pytest.mark.slow
     def test_lockstep_is_deterministic(self, tmp_path_factory: pytest.TempPathFactory) -> None:
-        from etwrv.trace import Trace
+        from etwrv.analysis.trace import Trace
 
         tmp = tmp_path_factory.mktemp("bus")
         for run in ("first", "again"):  # back to back, each on a bus of its own

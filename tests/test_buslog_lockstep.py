@@ -12,8 +12,8 @@ from pathlib import Path
 import can
 import pytest
 
-from etwrv.buslog import BusRecorder
-from etwrv.twoprocess import run_two_process
+from etwrv.analysis.buslog import BusRecorder
+from etwrv.runners.twoprocess import run_two_process
 from etwrv_can.link import CTRL_STATUS_ID, IMU_IDS, RIDER_CMD_ID
 from plant_emulator.scenario import load_scenario
 

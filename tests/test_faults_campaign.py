@@ -17,7 +17,7 @@ import pytest
 
 from etwrv.faults.analyse import CASE_KEYS
 from etwrv.faults.matrix import EXPECTATIONS, MatrixError, load_matrix, parse_matrix
-from etwrv.runfiles import read_table
+from etwrv.runners.runfiles import read_table
 from plant_emulator.faults import KINDS
 
 SHORT = """

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from etwrv.twoprocess import run_two_process
+from etwrv.runners.twoprocess import run_two_process
 from plant_emulator.scenario import load_scenario
 
 

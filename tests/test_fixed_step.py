@@ -23,8 +23,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import etwrv.inprocess as inprocess
-from etwrv.metrics import compute_metrics
+import etwrv.runners.inprocess as inprocess
+from etwrv.analysis.metrics import compute_metrics
 from firmware_py.control.config import ControlConfig
 from firmware_py.control.step import ControlStep
 from firmware_py.fixed.select import make_control_step

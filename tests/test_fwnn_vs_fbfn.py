@@ -7,7 +7,7 @@ initial parameters and reference shaping (docs/control.md section 7).
 - Yaw settle: with the default K_y = 7 the FWNN settles faster (0.54 s against 0.70 s in every
   case, and on every one of 40 noise seeds); with the paper's K_y = 5 the FBFN does (0.57 s
   against 0.69 s). Both orders are asserted, through the sweep's own code
-  (etwrv/yaw_gain_sweep.py) too, so the claims in docs/control.md section 7 stay checked.
+  (etwrv/sweeps/yaw_gain.py) too, so the claims in docs/control.md section 7 stay checked.
 - fig3's pitch and settle targets on every one of 12 noise seeds, with a margin (≤ 9.97°,
   ≤ 2.95 s), for both networks.
 - The speed RMS of a single run is mostly sensor noise. Single runs scatter by about 0.5 mm/s
@@ -27,9 +27,9 @@ from typing import Any
 
 import pytest
 
-from etwrv.inprocess import run_inprocess
-from etwrv.metrics import compute_metrics
-from etwrv.yaw_gain_sweep import best_under, run_point
+from etwrv.analysis.metrics import compute_metrics
+from etwrv.runners.inprocess import run_inprocess
+from etwrv.sweeps.yaw_gain import best_under, run_point
 from plant_emulator.scenario import load_scenario
 
 pytestmark = pytest.mark.slow

@@ -14,8 +14,8 @@ from typing import Any
 
 import pytest
 
-from etwrv.inprocess import run_inprocess
-from etwrv.metrics import METRIC_KEYS, compute_metrics
+from etwrv.analysis.metrics import METRIC_KEYS, compute_metrics
+from etwrv.runners.inprocess import run_inprocess
 from plant_emulator.scenario import load_scenario
 
 pytestmark = pytest.mark.slow

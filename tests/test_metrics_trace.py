@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from etwrv.analysis.metrics import METRIC_KEYS, compute_metrics, settle_time_s
+from etwrv.analysis.trace import COLUMNS, Trace
 from etwrv.cli import main
-from etwrv.metrics import METRIC_KEYS, compute_metrics, settle_time_s
-from etwrv.trace import COLUMNS, Trace
 from plant_emulator.scenario import load_scenario
 
 

@@ -7,14 +7,14 @@ from pathlib import Path
 
 import pytest
 
-import etwrv.plot
+import etwrv.analysis.plot
 from etwrv.cli import main
 
 
 def test_run_without_matplotlib_writes_metrics_and_says_why_no_plot(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.setattr(etwrv.plot, "plotting_available", lambda: False)
+    monkeypatch.setattr(etwrv.analysis.plot, "plotting_available", lambda: False)
     out = tmp_path / "run"
     assert main(["run", "fig4", "--mode", "inprocess", "--out", str(out), "--json"]) == 0
     captured = capsys.readouterr()

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from etwrv.plot import (
+from etwrv.analysis.plot import (
     FALL_LIMIT_DEG,
     PITCH_TARGET_DEG,
     TORQUE_LIMIT_NM,
@@ -20,7 +20,7 @@ from etwrv.plot import (
     plot_run,
     run_title,
 )
-from etwrv.trace import COLUMNS, Trace
+from etwrv.analysis.trace import COLUMNS, Trace
 
 pytest.importorskip("matplotlib", reason="the plots need the plot extra (matplotlib)")
 

@@ -163,7 +163,7 @@ def finished_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The files a compose run leaves in its shared folder: those of a lockstep run (fig4 cut
     to 1 s). The controller's wall-clock sync timeout is widened: on this shared machine at
     load ~10 one sample once waited > 0.5 s and the run fell, which is not what is tested."""
-    from etwrv.twoprocess import run_two_process
+    from etwrv.runners.twoprocess import run_two_process
     from plant_emulator.scenario import load_scenario
 
     out = tmp_path_factory.mktemp("compose") / "runs"

@@ -21,9 +21,9 @@ from typing import Any
 
 import pytest
 
+from etwrv.analysis.metrics import EXIT_BAD_ARGUMENTS, EXIT_FELL_OR_FAULT, EXIT_INTERRUPTED, EXIT_OK
 from etwrv.cli import main
-from etwrv.metrics import EXIT_BAD_ARGUMENTS, EXIT_FELL_OR_FAULT, EXIT_INTERRUPTED, EXIT_OK
-from etwrv.twoprocess import bus_arguments, configured_bus
+from etwrv.runners.twoprocess import bus_arguments, configured_bus
 from plant_emulator.scenario import load_scenario
 
 FIG4 = Path(__file__).resolve().parent.parent / "plant_emulator" / "scenarios" / "fig4.toml"
@@ -158,7 +158,7 @@ def test_socketcan_without_kernel_support_names_the_fix() -> None:
 def test_exit_1_when_a_process_fails(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                      capsys: pytest.CaptureFixture[str]) -> None:
     """A process that fails mid-run (here: the runner says so): 1, the logs kept in place."""
-    import etwrv.twoprocess as twoprocess
+    import etwrv.runners.twoprocess as twoprocess
 
     def failing(*_args: object, out_dir: Path, **_kw: object) -> dict[str, Any]:
         (out_dir / "controller.log").write_text("controller ERROR something\n")

@@ -9,10 +9,10 @@ import can
 import numpy as np
 import pytest
 
-from etwrv.busmetrics import bus_metrics
-from etwrv.runfiles import fault_names, join_traces
-from etwrv.trace import COLUMNS
-from etwrv.twoprocess import TwoProcessError, run_two_process
+from etwrv.analysis.busmetrics import bus_metrics
+from etwrv.analysis.trace import COLUMNS
+from etwrv.runners.runfiles import fault_names, join_traces
+from etwrv.runners.twoprocess import TwoProcessError, run_two_process
 from etwrv_can.busload import frame_bits
 from firmware_py.signals import FAULT_FALL, FAULT_SATURATED
 from plant_emulator.plant_sim import TRACE_COLUMNS

@@ -11,7 +11,7 @@ containers, so the steps around them are two one-shot commands on the shared run
     etwrv-compose-run report --out /runs --mode realtime --controller fwnn
         metrics.json from the run folder (the same keys as ``etwrv run``), printed as JSON,
         then one line saying balanced or why not; the exit status is etwrv run's, from the same
-        metrics (etwrv.metrics.outcome; docs/processes.md): 0 balanced, 3 it fell, a fault
+        metrics (etwrv.analysis.metrics.outcome; docs/processes.md): 0 balanced, 3 it fell, a fault
         latched, or the controller itself exited non-zero (its status is in
         controller_stats.json, so the report agrees with the controller), 2 a result file is
         missing.
@@ -35,7 +35,7 @@ RESULT_FILES = (
 
 def prepare(scenario_name: str, controller: str, out: Path) -> list[Path]:
     """Write scenario.json and controller_config.json into ``out``; return the paths."""
-    from etwrv.inprocess import default_control_config
+    from etwrv.runners.inprocess import default_control_config
     from plant_emulator.scenario import load_scenario
 
     out.mkdir(parents=True, exist_ok=True)
@@ -56,9 +56,9 @@ def prepare(scenario_name: str, controller: str, out: Path) -> list[Path]:
 def report(out: Path, mode: str, controller: str, control_rate_hz: float | None = None
            ) -> dict[str, Any]:
     """Compute metrics.json of the run in ``out`` (raises FileNotFoundError if files lack)."""
-    from etwrv.busmetrics import bus_metrics
-    from etwrv.metrics import compute_metrics
-    from etwrv.runfiles import fault_names, join_traces
+    from etwrv.analysis.busmetrics import bus_metrics
+    from etwrv.analysis.metrics import compute_metrics
+    from etwrv.runners.runfiles import fault_names, join_traces
     from plant_emulator.scenario import load_scenario
 
     scenario_file = out / "scenario.json"
@@ -107,7 +107,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (FileNotFoundError, ValueError) as exc:
         print(f"etwrv-compose-run {args.step}: error: {exc}", file=sys.stderr)
         return 2
-    from etwrv.metrics import outcome
+    from etwrv.analysis.metrics import outcome
 
     code, why = outcome(metrics)
     print(json.dumps(metrics, indent=1, default=str))

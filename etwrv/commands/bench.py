@@ -1,7 +1,7 @@
-"""`etwrv bench [--realtime-s S] [--json]`: the benchmark suite (etwrv.bench), measured now.
+"""`etwrv bench [--realtime-s S] [--json]`: the benchmark suite (etwrv.bench.suite), measured now.
 
 Prints a table (or, with --json, one JSON object as the last stdout line, the keys of
-etwrv.bench.run_benchmarks). The bus-load guard runs first: a configuration above 80 % of the
+etwrv.bench.suite.run_benchmarks). The bus-load guard runs first: a configuration above 80 % of the
 configured bitrate is refused unless --force.
 """
 
@@ -42,8 +42,8 @@ def _flatten(prefix: str, obj: Any, out: list[tuple[str, str]]) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Entry point of `etwrv bench`."""
-    from etwrv.bench import RATE_HZ, run_benchmarks
-    from etwrv.bench_busload import check_bus_load
+    from etwrv.bench.suite import RATE_HZ, run_benchmarks
+    from etwrv_can.busguard import check_bus_load
 
     check_bus_load(RATE_HZ, force=args.force)
 

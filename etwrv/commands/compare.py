@@ -1,7 +1,7 @@
 """`etwrv compare SCENARIO`: the three controllers on one scenario, a table and compare.png
 (one column per controller). The folder is written like a run's (etwrv.commands.run): fresh,
 renamed into place, a previous one kept as DIR.prev. Exit status: the worst of the runs'
-(etwrv.metrics.outcome: 3 when any controller fell or latched a fault)."""
+(etwrv.analysis.metrics.outcome: 3 when any controller fell or latched a fault)."""
 
 from __future__ import annotations
 
@@ -11,16 +11,16 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from etwrv.analysis.metrics import EXIT_INTERRUPTED, outcome
+from etwrv.analysis.trace import Trace
 from etwrv.commands.console import say
 from etwrv.commands.run import MODES, run_to_dir
-from etwrv.metrics import EXIT_INTERRUPTED, outcome
-from etwrv.runfiles import (
+from etwrv.runners.runfiles import (
     check_run_folder,
     commit_run_folder,
     discard_run_folder,
     staging_folder,
 )
-from etwrv.trace import Trace
 from firmware_py.control.config import CONTROLLERS
 from plant_emulator.scenario import load_scenario
 
@@ -59,7 +59,7 @@ def format_table(rows: list[dict[str, Any]]) -> str:
 
 def main(args: argparse.Namespace) -> int:
     """Entry point of `etwrv compare`."""
-    from etwrv.plot import PLOT_MISSING, plot_overlay
+    from etwrv.analysis.plot import PLOT_MISSING, plot_overlay
 
     scenario = load_scenario(args.scenario)
     out_dir = check_run_folder(args.out if args.out is not None

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any, TextIO
 
-from etwrv.metrics import outcome
+from etwrv.analysis.metrics import outcome
 
 _closed: set[int] = set()
 

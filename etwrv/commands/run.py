@@ -2,7 +2,7 @@
 
 The run is written into a fresh folder beside DIR and renamed into place when it is over; a
 previous run in DIR is kept as DIR.prev (docs/processes.md, "Run folders"). The exit status
-comes from the metrics (etwrv.metrics.outcome; the table is in docs/processes.md).
+comes from the metrics (etwrv.analysis.metrics.outcome; the table is in docs/processes.md).
 """
 
 from __future__ import annotations
@@ -14,15 +14,15 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from etwrv.commands.console import say, summary_lines
-from etwrv.metrics import (
+from etwrv.analysis.metrics import (
     EXIT_BAD_ARGUMENTS,
     EXIT_INCOMPLETE,
     EXIT_INTERRUPTED,
     interrupted_metrics,
     outcome,
 )
-from etwrv.runfiles import (
+from etwrv.commands.console import say, summary_lines
+from etwrv.runners.runfiles import (
     check_log_name,
     check_run_folder,
     commit_run_folder,
@@ -62,7 +62,7 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.add_argument("--force", action="store_true",
                    help="two-process modes: run even if the bus load exceeds 80 %% "
-                        "(etwrv.bench_busload)")
+                        "(etwrv_can.busguard)")
     p.add_argument("--bus-log", default=None, metavar="NAME",
                    help="two-process modes: file name of the bus recording in the run folder; "
                         "the extension picks python-can's format: .log candump, .asc, .blf, "
@@ -76,9 +76,9 @@ def add_subparser(subparsers: Any) -> None:
 def run_inprocess_to_dir(scenario: Scenario, controller: str, out_dir: Path,
                          backend: str = "float") -> dict[str, Any]:
     """In-process run; writes metrics.json, trace.csv, plot.png; returns the metrics."""
-    from etwrv.inprocess import run_inprocess
-    from etwrv.metrics import compute_metrics
-    from etwrv.plot import plot_run, run_title
+    from etwrv.analysis.metrics import compute_metrics
+    from etwrv.analysis.plot import plot_run, run_title
+    from etwrv.runners.inprocess import run_inprocess
 
     result = run_inprocess(scenario, controller, backend=backend)
     metrics = compute_metrics(result.trace, scenario, "inprocess", controller,
@@ -95,10 +95,10 @@ def run_inprocess_to_dir(scenario: Scenario, controller: str, out_dir: Path,
 def run_to_dir(scenario: Scenario, mode: str, controller: str, out_dir: Path,
                backend: str = "float", bus_log: str = DEFAULT_BUS_LOG,
                progress: bool | None = None) -> dict[str, Any]:
-    """Dispatch on the mode (lockstep/realtime live in etwrv.twoprocess)."""
+    """Dispatch on the mode (lockstep/realtime live in etwrv.runners.twoprocess)."""
     if mode == "inprocess":
         return run_inprocess_to_dir(scenario, controller, out_dir, backend)
-    twoprocess = importlib.import_module("etwrv.twoprocess")
+    twoprocess = importlib.import_module("etwrv.runners.twoprocess")
     metrics: dict[str, Any] = twoprocess.run_two_process(
         scenario, mode=mode, controller=controller, out_dir=out_dir, backend=backend,
         bus_log=bus_log, progress=progress,
@@ -134,7 +134,7 @@ def main(args: argparse.Namespace) -> int:
                                else Path("runs") / scenario.name)
     bus_log = check_log_name(args.bus_log if args.bus_log is not None else DEFAULT_BUS_LOG)
     if args.mode != "inprocess":  # bus-load guard (refuses > 80 % unless --force)
-        from etwrv.bench_busload import check_bus_load
+        from etwrv_can.busguard import check_bus_load
 
         check_bus_load(scenario.control_rate_hz, force=args.force)
     from plant_emulator.faults import parse_fault_option
@@ -161,7 +161,7 @@ def main(args: argparse.Namespace) -> int:
             file=sys.stderr)
         return EXIT_INTERRUPTED
     except Exception as exc:
-        from etwrv.twoprocess import BusUnavailableError, TwoProcessError
+        from etwrv.runners.twoprocess import BusUnavailableError, TwoProcessError
 
         if isinstance(exc, TwoProcessError) and not isinstance(exc, BusUnavailableError):
             commit_run_folder(stage, out_dir)  # the logs say what went wrong
@@ -176,7 +176,7 @@ def main(args: argparse.Namespace) -> int:
     wall = metrics.pop("_wall_time_s", None)
     previous = commit_run_folder(stage, out_dir)
     code, _ = outcome(metrics)
-    from etwrv.plot import PLOT_MISSING, plotting_available
+    from etwrv.analysis.plot import PLOT_MISSING, plotting_available
 
     files = sorted(p.name for p in out_dir.iterdir() if p.name in (
         "metrics.json", "trace.csv", "plot.png", bus_log, "commands.txt"))

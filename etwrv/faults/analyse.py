@@ -30,7 +30,7 @@ import can
 import numpy as np
 
 from etwrv.faults.matrix import EXPECTATIONS, Case
-from etwrv.runfiles import FAULT_BITS, read_table
+from etwrv.runners.runfiles import FAULT_BITS, read_table
 from etwrv_can.dbc import load_database
 from etwrv_can.odrive import Cmd
 

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from etwrv.faults.analyse import CASE_KEYS, STATE_NAMES
-from etwrv.runfiles import read_table
+from etwrv.runners.runfiles import read_table
 
 
 def _fmt(value: Any) -> str:

@@ -25,7 +25,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from etwrv.buslog import BusRecorder
+from etwrv.analysis.buslog import BusRecorder
 from etwrv.faults.matrix import Case, case_scenario
 from etwrv.faults.procfaults import ProcessFaults
 from etwrv.twoprocess import (

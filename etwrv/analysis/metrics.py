@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from etwrv.trace import Trace
+from etwrv.analysis.trace import Trace
 from firmware_py import signals
 from plant_emulator.scenario import Scenario
 

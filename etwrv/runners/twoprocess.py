@@ -6,8 +6,8 @@ open, or python-can's in-process ``virtual``, is refused before anything is writ
 (``bus.log``), the controller (``python -m firmware_py``) and the emulator (``python -m
 plant_emulator``) as subprocesses in OUT, waits for the emulator to finish the scenario, stops
 the controller with SIGTERM, joins both processes' traces into ``trace.csv`` (the columns of
-:mod:`etwrv.trace`), and writes ``metrics.json`` (the in-process metrics plus ``interrupted``,
-``bus`` and ``processes``) and ``plot.png``.
+:mod:`etwrv.analysis.trace`), and writes ``metrics.json`` (the in-process metrics plus
+``interrupted``, ``bus`` and ``processes``) and ``plot.png``.
 
 The bus: python-can's configuration when it names an interface (``CAN_INTERFACE`` etc., or a
 can.conf), otherwise python-can's ``udp_multicast`` on a group and port of this run's own, so
@@ -33,11 +33,11 @@ from typing import Any
 import can
 import can.util
 
-from etwrv.buslog import BusRecorder
-from etwrv.busmetrics import bus_metrics
-from etwrv.metrics import compute_metrics, interrupted_metrics
-from etwrv.plot import run_title
-from etwrv.runfiles import fault_names, join_traces
+from etwrv.analysis.buslog import BusRecorder
+from etwrv.analysis.busmetrics import bus_metrics
+from etwrv.analysis.metrics import compute_metrics, interrupted_metrics
+from etwrv.analysis.plot import run_title
+from etwrv.runners.runfiles import fault_names, join_traces
 from etwrv_can.cliargs import bus_error
 from etwrv_can.link import IMU_IDS, open_bus
 from plant_emulator.scenario import Scenario
@@ -301,7 +301,7 @@ def _finish_interrupted(scenario: Scenario, mode: str, controller: str, out: Pat
 
 def _controller_config(scenario: Scenario, controller: str, out: Path) -> Path | None:
     """The in-process runner's configuration for this scenario (geometry, LQR gains), as JSON."""
-    from etwrv.inprocess import default_control_config
+    from etwrv.runners.inprocess import default_control_config
 
     cfg = default_control_config(scenario, controller)
     path = out / "controller_config.json"
@@ -354,7 +354,7 @@ def _finish(
     }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1, default=str))
     if write_plot:
-        from etwrv.plot import plot_run
+        from etwrv.analysis.plot import plot_run
 
         plot_run(trace, out / "plot.png", title=run_title(scenario.name, controller, mode,
                                                           str(stats.get("backend", "float"))))

@@ -5,8 +5,8 @@
 * :func:`join_traces` merges the emulator's trace (plant truth, commands, commanded torques, one
   row per sample, ``mono_s`` = ``time.monotonic()`` when the sample was published) with the
   controller's (estimates, fault bits, one row per cycle, ``mono_s`` at the cycle) into a
-  :class:`etwrv.trace.Trace`: each sample row takes the first controller cycle at or after its
-  publication, the one that used it. Both clocks are the host's CLOCK_MONOTONIC.
+  :class:`etwrv.analysis.trace.Trace`: each sample row takes the first controller cycle at or
+  after its publication, the one that used it. Both clocks are the host's CLOCK_MONOTONIC.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from etwrv.trace import COLUMNS, Trace
+from etwrv.analysis.trace import COLUMNS, Trace
 from firmware_py import signals
 
 FAULT_BITS: dict[int, str] = {

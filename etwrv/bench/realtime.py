@@ -1,6 +1,6 @@
 """Real time at the control rate: the firmware's loop against a naive ``sleep(period)`` loop.
 
-Both loops do the same cycle on the same bus, with a publisher process (etwrv.bench_echo
+Both loops do the same cycle on the same bus, with a publisher process (etwrv.bench.echo
 ``publish``) sending the five sensor frames every period on its own clock, as the emulator and
 the IMU do in real-time mode:
 
@@ -22,7 +22,7 @@ sent (p50/p99, µs; from the kernel's receive timestamp of TX3 to the wall clock
 second send, so a loop that reads its socket late pays for it; includes the wait for the next
 deadline, up to one period, since the publisher's clock is not the loop's).
 
-Runs in its own process (``python -m etwrv.bench_realtime --duration-s S``; last stdout line
+Runs in its own process (``python -m etwrv.bench.realtime --duration-s S``; last stdout line
 JSON) so that SCHED_FIFO and mlockall never leak into the caller.
 """
 
@@ -38,7 +38,7 @@ from typing import Any
 import can
 import numpy as np
 
-from etwrv.bench_echo import IMU_TX3_ID, open_config_bus, start_helper, stop_helper
+from etwrv.bench.echo import IMU_TX3_ID, open_config_bus, start_helper, stop_helper
 from etwrv_can.codec import Codec
 from firmware_py.control.config import ControlConfig
 from firmware_py.fixed.select import make_control_step
@@ -173,7 +173,7 @@ def realtime_benchmark(duration_s: float, rate_hz: float = 500.0,
                        bus_config: dict[str, Any] | None = None,
                        backend: str = "float") -> dict[str, Any]:
     """Both loops for ``duration_s`` each (naive first, before any real-time set-up)."""
-    from etwrv.twoprocess import configured_bus, embedded_bus_config
+    from etwrv.runners.twoprocess import configured_bus, embedded_bus_config
 
     if not (duration_s > 0.0 and rate_hz > 0.0):
         raise ValueError("duration and rate must be > 0")
@@ -217,7 +217,7 @@ def realtime_benchmark(duration_s: float, rate_hz: float = 500.0,
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run both loops, print the result as JSON on the last line."""
-    parser = argparse.ArgumentParser(prog="python -m etwrv.bench_realtime")
+    parser = argparse.ArgumentParser(prog="python -m etwrv.bench.realtime")
     parser.add_argument("--duration-s", type=float, default=60.0)
     parser.add_argument("--rate-hz", type=float, default=500.0)
     parser.add_argument("--backend", choices=("float", "fixed"), default="float")

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from etwrv.trace import Trace
+from etwrv.analysis.trace import Trace
 from firmware_py.control.config import ControlConfig
 
 PLOT_MISSING = "plot skipped: matplotlib is not installed (pip install 'etwrv[plot]')"

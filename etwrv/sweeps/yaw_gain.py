@@ -5,7 +5,7 @@ turn-rate limit ω_lim, k2) and the three plant cases. Then, for each specificat
 overshoot, peak yaw rate, torque saturation allowed or not), it prints the best worst-case settle
 each controller reaches with its own gains.
 
-    python -m etwrv.yaw_gain_sweep [--jobs 2] [--out rows.jsonl]
+    python -m etwrv.sweeps.yaw_gain [--jobs 2] [--out rows.jsonl]
 
 The whole grid is 168 points × 3 cases × 2 controllers, 3.5 min with --jobs 2 on the 2-core VM.
 """
@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from etwrv.inprocess import default_control_config, run_inprocess
-from etwrv.metrics import compute_metrics
+from etwrv.analysis.metrics import compute_metrics
+from etwrv.runners.inprocess import default_control_config, run_inprocess
 from plant_emulator.scenario import load_scenario
 
 CASES: dict[str, dict[str, float]] = {
@@ -75,7 +75,7 @@ def _point(args: tuple[str, float, float, float]) -> dict[str, Any]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m etwrv.yaw_gain_sweep", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m etwrv.sweeps.yaw_gain", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     parser.add_argument("--out", help="also write every grid row to this JSON-lines file")

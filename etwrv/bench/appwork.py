@@ -2,7 +2,7 @@
 
 A lockstep cycle is in series: the emulator publishes sample k (models, codec, sends), the
 controller takes the frames, runs its cycle and sends the torques, the emulator takes them and
-integrates one period. Over a bus that is the raw echo's cycle (etwrv.bench_echo: python-can,
+integrates one period. Over a bus that is the raw echo's cycle (etwrv.bench.echo: python-can,
 msgpack, the sockets, the same frames) plus what our code does on each side. ``app_work_us``
 runs exactly our side of it: the calls ``EmulatorApp.run_lockstep`` and the controller's sync
 loop make per sample, with the frames handed over through python-can's in-process ``virtual``
@@ -25,7 +25,7 @@ from typing import Any
 import can
 from can.interfaces.virtual import VirtualBus
 
-from etwrv.inprocess import default_control_config
+from etwrv.runners.inprocess import default_control_config
 from firmware_py.app import AppConfig, ControllerApp
 from firmware_py.loop import TRIGGER_SYNC
 from firmware_py.safety import LifeState

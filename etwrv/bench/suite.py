@@ -13,15 +13,15 @@ the issue (rates and loads as fractions):
 
 Definitions (docs/benchmarks.md): step times are per call (perf_counter_ns around each
 ``update``) over a varying input stream after a warm-up; the reference is
-etwrv.bench_reference (plain numpy); the speed-up is the reference's median over the float
+etwrv.bench.reference (plain numpy); the speed-up is the reference's median over the float
 backend's. ``allocations_per_step`` is the larger of the two backends' net project-code blocks
-per step (etwrv.bench_alloc.net_blocks, with replay). Codec: etwrv_can.bench (mean over the
+per step (etwrv.bench.alloc.net_blocks, with replay). Codec: etwrv_can.bench (mean over the
 cycle's message mix of encode + decode, ours and cantools'). Lockstep: fig4 in lockstep over the
-default bus (etwrv.twoprocess, the two processes without the bus recorder), cycles per second =
-the emulator's samples / its wall time from the first sample to the last; ``ratio_to_echo`` =
-that over the raw echo's cycles per second on a bus of the same kind (etwrv.bench_echo, the
-median of a run before and two after; 1.0 = at the stack's limit). Real time:
-etwrv.bench_realtime in a child process. Bus load: etwrv.bench_busload (worst-case stuffing,
+default bus (etwrv.runners.twoprocess, the two processes without the bus recorder), cycles per
+second = the emulator's samples / its wall time from the first sample to the last;
+``ratio_to_echo`` = that over the raw echo's cycles per second on a bus of the same kind
+(etwrv.bench.echo, the median of a run before and two after; 1.0 = at the stack's limit). Real time:
+etwrv.bench.realtime in a child process. Bus load: etwrv_can.busguard (worst-case stuffing,
 DBC frame set, 500 Hz).
 """
 
@@ -40,9 +40,9 @@ from typing import Any
 
 import numpy as np
 
-from etwrv.bench_alloc import net_blocks, process_blocks
-from etwrv.bench_busload import configured_bus_load
-from etwrv.bench_reference import NumpyReferenceStep
+from etwrv.bench.alloc import net_blocks, process_blocks
+from etwrv.bench.reference import NumpyReferenceStep
+from etwrv_can.busguard import configured_bus_load
 from firmware_py.control.config import ControlConfig
 from firmware_py.fixed.select import make_control_step
 from firmware_py.signals import Commands, Measurements, TorqueOutput
@@ -158,9 +158,9 @@ def bench_codec(scale: float = 1.0) -> dict[str, float]:
 
 def bench_lockstep(echo_cycles: int = 2000) -> tuple[dict[str, float], dict[str, Any]]:
     """fig4 in lockstep over the default bus, and the raw echo on a bus of the same kind."""
-    from etwrv.bench_appwork import app_work_us
-    from etwrv.bench_echo import echo_cycles_per_s
-    from etwrv.twoprocess import configured_bus, embedded_bus_config, run_two_process
+    from etwrv.bench.appwork import app_work_us
+    from etwrv.bench.echo import echo_cycles_per_s
+    from etwrv.runners.twoprocess import configured_bus, embedded_bus_config, run_two_process
     from plant_emulator.scenario import load_scenario
 
     scenario = load_scenario("fig4")
@@ -191,8 +191,8 @@ def bench_lockstep(echo_cycles: int = 2000) -> tuple[dict[str, float], dict[str,
 
 
 def bench_realtime(duration_s: float) -> dict[str, Any]:
-    """etwrv.bench_realtime in a child process (its real-time set-up stays there)."""
-    cmd = [sys.executable, "-m", "etwrv.bench_realtime", "--duration-s", repr(duration_s),
+    """etwrv.bench.realtime in a child process (its real-time set-up stays there)."""
+    cmd = [sys.executable, "-m", "etwrv.bench.realtime", "--duration-s", repr(duration_s),
            "--rate-hz", repr(RATE_HZ)]
     proc = subprocess.run(cmd, capture_output=True, text=True,
                           timeout=2.0 * duration_s + 120.0, check=False)

@@ -1,10 +1,11 @@
 """Bus metrics of a recorded run: frame rates per ID, bus load, sensor-to-torque latency.
 
-Read from the log :mod:`etwrv.buslog` wrote (any format ``can.LogReader`` reads). Frame names
-come from the DBC through cantools. A "cycle" on the bus is one IMU_TX3 frame: the emulator
-sends the encoder estimates of both axes, then IMU TX1, TX2, TX3, so TX3 completes a sensor
-sample. The sensor-to-torque latency of a cycle is the time from that TX3 to the later of the two
-Set_Input_Torque frames that follow it (before the next TX3), as the recorder's clock saw them.
+Read from the log :mod:`etwrv.analysis.buslog` wrote (any format ``can.LogReader`` reads).
+Frame names come from the DBC through cantools. A "cycle" on the bus is one IMU_TX3 frame: the
+emulator sends the encoder estimates of both axes, then IMU TX1, TX2, TX3, so TX3 completes a
+sensor sample. The sensor-to-torque latency of a cycle is the time from that TX3 to the later of
+the two Set_Input_Torque frames that follow it (before the next TX3), as the recorder's clock saw
+them.
 
 Bus load is computed from frame lengths with worst-case bit stuffing
 (:func:`etwrv_can.busload.frame_bits`), at 500 kbit/s and 1 Mbit/s, for the frame mix scaled to

@@ -1,7 +1,7 @@
 """The stack's own limits for the benchmark: a raw echo and a 500 Hz sensor publisher.
 
 Both run as a second process on the same bus as the measuring process (python -m
-etwrv.bench_echo ROLE BUS-OPTIONS):
+etwrv.bench.echo ROLE BUS-OPTIONS):
 
 * ``echo``: the controller's side of a lockstep cycle with all the work taken out. It waits
   for IMU_TX3 (the frame that completes a sensor sample) and answers at once with the two
@@ -11,7 +11,7 @@ etwrv.bench_echo ROLE BUS-OPTIONS):
   bus cost for the lockstep frame set.
 * ``publish``: the emulator's real-time side without the physics: the five sensor frames every
   period on absolute deadlines, until the stop frame. The real-time benchmark's controller
-  receives them (etwrv.bench_realtime).
+  receives them (etwrv.bench.realtime).
 
 Start-up handshake: the measuring side sends RIDER_CMD until the helper answers with
 CTRL_STATUS (so neither side starts before the other listens); PLANT_TRUTH stops the helper.
@@ -122,7 +122,7 @@ def _helper_main(role: str, bus: can.BusABC, period_s: float) -> int:
 
 def bus_cli_arguments(config: dict[str, Any]) -> list[str]:
     """The can.cli options selecting ``config`` (the same as the two-process runner's)."""
-    from etwrv.twoprocess import bus_arguments
+    from etwrv.runners.twoprocess import bus_arguments
 
     return bus_arguments(config)
 
@@ -136,7 +136,7 @@ def open_config_bus(config: dict[str, Any]) -> can.BusABC:
 def start_helper(role: str, config: dict[str, Any], bus: can.BusABC,
                  period_s: float = 0.002, timeout_s: float = 20.0) -> subprocess.Popen[bytes]:
     """Start the helper process and complete the handshake on ``bus``."""
-    cmd = [sys.executable, "-m", "etwrv.bench_echo", role, "--period-s", repr(period_s),
+    cmd = [sys.executable, "-m", "etwrv.bench.echo", role, "--period-s", repr(period_s),
            *bus_cli_arguments(config)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     ping = _control(RIDER_CMD_ID)
@@ -204,7 +204,7 @@ def echo_cycles_per_s(config: dict[str, Any], cycles: int = 2000) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the helper process."""
-    parser = argparse.ArgumentParser(prog="python -m etwrv.bench_echo")
+    parser = argparse.ArgumentParser(prog="python -m etwrv.bench.echo")
     parser.add_argument("role", choices=("echo", "publish"))
     parser.add_argument("--period-s", type=float, default=0.002)
     add_bus_arguments(parser)

@@ -1,4 +1,6 @@
-"""Allocation and numpy-use probes for the hot paths (used by tests/test_allocation.py and bench).
+"""Allocation and numpy-use probes for the hot paths: a test instrument. tests/test_allocation.py
+proves with it that the hot paths allocate nothing; the benchmark suite (etwrv.bench.suite)
+reports the same count as ``allocations_per_step``. Nothing at run time uses it.
 
 ``net_blocks(fn, n)``: runs ``fn()`` n times under tracemalloc (after a warm-up) and returns the
 net number of memory blocks still allocated afterwards whose allocating frame lies in the
@@ -30,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]  # the folder holding the packages (etwrv/bench/alloc.py)
 PROJECT_PACKAGES = ("firmware_py", "etwrv_can", "etwrv", "plant_emulator")
 _NUMPY_DIR = str(Path(np.__file__).resolve().parent)
 

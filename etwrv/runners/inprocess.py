@@ -20,7 +20,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from etwrv.trace import Trace
+from etwrv.analysis.trace import Trace
 from firmware_py.control.config import ControlConfig
 from firmware_py.fixed.select import make_control_step
 from firmware_py.signals import FAULT_FALL, Commands, Measurements, TorqueOutput
@@ -62,7 +62,7 @@ def default_control_config(scenario: Scenario, controller: str) -> ControlConfig
         imu_mount_z_m=imu.mount_z_m,
     )
     if controller == "lqr":
-        from etwrv.lqr_design import lqr_gains
+        from etwrv.runners.lqr_design import lqr_gains
 
         k_p, k_y = lqr_gains(params)
         cfg = dataclasses.replace(cfg, lqr_posture_gains=k_p, lqr_yaw_gains=k_y)
