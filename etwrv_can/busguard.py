@@ -59,10 +59,9 @@ def configured_bitrate(bus_config: dict[str, Any] | None = None) -> float:
     DEFAULT_BITRATE_BIT_S."""
     if bus_config and bus_config.get("bitrate"):
         return float(bus_config["bitrate"])
-    import can.util
+    from etwrv_can.link import python_can_config
 
-    config = {**can.util.load_file_config(), **can.util.load_environment_config()}
-    value = config.get("bitrate")
+    value = python_can_config().get("bitrate")
     return float(value) if value else DEFAULT_BITRATE_BIT_S
 
 

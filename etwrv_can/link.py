@@ -48,6 +48,13 @@ SIM_SYNC_ID = 0x7F1  # lockstep only: the emulator's end-of-sample marker
 _BUS_KEYWORDS = ("channel", "interface", "bitrate", "fd", "data_bitrate", "timing")
 
 
+def python_can_config() -> dict[str, Any]:
+    """python-can's configured bus settings: a can.conf file's, overridden by the environment
+    (``CAN_INTERFACE``, ``CAN_CHANNEL``, ``CAN_BITRATE``, ``CAN_CONFIG``), as can.util layers
+    them."""
+    return {**can.util.load_file_config(), **can.util.load_environment_config()}
+
+
 def _configured(key: str, given: dict[str, Any]) -> bool:
     """True when ``key`` comes from the arguments, the environment or a python-can file."""
     if given.get(key) is not None:

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import can
 import numpy as np
 
-from etwrv.runners.inprocess import default_control_config
+from etwrv.runners.controlconfig import default_control_config
 from firmware_py.app import AppConfig, ControllerApp
 from firmware_py.loop import TRIGGER_SYNC
 from firmware_py.safety import LifeState, SafetyConfig

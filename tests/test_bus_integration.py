@@ -24,7 +24,8 @@ import cantools
 import pytest
 
 from etwrv.commands.run import run_to_dir
-from etwrv.runners.twoprocess import bus_arguments, embedded_bus_config, run_two_process
+from etwrv.runners.busconfig import bus_arguments, embedded_bus_config
+from etwrv.runners.twoprocess import run_two_process
 from etwrv_can.dbc import dbc_path
 from etwrv_can.link import open_bus
 from firmware_py.signals import FAULT_ENCODER_TIMEOUT, FAULT_IMU_TIMEOUT

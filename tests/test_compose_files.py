@@ -170,7 +170,7 @@ def test_prepare_writes_what_both_processes_accept(tmp_path: Path) -> None:
     written = compose_run.prepare("fig4", "fwnn", tmp_path)
     assert [p.name for p in written] == ["scenario.json", "controller_config.json"]
     assert not stale.exists(), "a result of an earlier run was left for the report to read"
-    from etwrv.runners.inprocess import default_control_config
+    from etwrv.runners.controlconfig import default_control_config
     from plant_emulator.scenario import load_scenario
 
     shipped = load_scenario("fig4")

@@ -14,7 +14,7 @@ import sys
 import can
 import pytest
 
-from etwrv.runners.twoprocess import bus_arguments, embedded_bus_config
+from etwrv.runners.busconfig import bus_arguments, embedded_bus_config
 
 
 def test_each_run_gets_its_own_group_and_port() -> None:

@@ -25,6 +25,7 @@ from hypothesis import strategies as st
 
 import etwrv.runners.inprocess as inprocess
 from etwrv.analysis.metrics import compute_metrics
+from etwrv.runners.controlconfig import default_control_config
 from firmware_py.control.config import ControlConfig
 from firmware_py.control.step import ControlStep
 from firmware_py.fixed.select import make_control_step
@@ -148,7 +149,7 @@ def test_step_by_step_tracking_on_the_same_inputs(name: str,
     monkeypatch.setattr(inprocess, "make_control_step", _Recorder)
     inprocess.run_inprocess(scenario, "fwnn")
     monkeypatch.undo()
-    cfg = inprocess.default_control_config(scenario, "fwnn")
+    cfg = default_control_config(scenario, "fwnn")
     a, b = ControlStep(cfg, "fwnn"), FixedControlStep(cfg, "fwnn")
     m, c, oa, ob = Measurements(), Commands(), TorqueOutput(), TorqueOutput()
     worst = worst_pitch = 0.0
@@ -208,7 +209,7 @@ def test_closed_loop_fixed_meets_what_float_meets(name: str) -> None:
         if f is not None and f <= limit:
             assert x is not None and x <= limit, (key, f, x)
     assert abs(met["fixed"]["max_abs_pitch_deg"] - met["float"]["max_abs_pitch_deg"]) <= 0.5
-    cfg = inprocess.default_control_config(scenario, "fwnn")
+    cfg = default_control_config(scenario, "fwnn")
     nudged = dataclasses.replace(cfg, wheel_radius_m=cfg.wheel_radius_m * (1.0 + 1e-6))
     sensitivity = inprocess.run_inprocess(scenario, "fwnn", config=nudged).trace
     ta, tb = runs["float"].trace, runs["fixed"].trace

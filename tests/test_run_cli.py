@@ -23,7 +23,7 @@ import pytest
 
 from etwrv.analysis.metrics import EXIT_BAD_ARGUMENTS, EXIT_FELL_OR_FAULT, EXIT_INTERRUPTED, EXIT_OK
 from etwrv.cli import main
-from etwrv.runners.twoprocess import bus_arguments, configured_bus
+from etwrv.runners.busconfig import TwoProcessError, bus_arguments, configured_bus
 from plant_emulator.scenario import load_scenario
 
 FIG4 = Path(__file__).resolve().parent.parent / "plant_emulator" / "scenarios" / "fig4.toml"
@@ -162,8 +162,8 @@ def test_exit_1_when_a_process_fails(tmp_path: Path, monkeypatch: pytest.MonkeyP
 
     def failing(*_args: object, out_dir: Path, **_kw: object) -> dict[str, Any]:
         (out_dir / "controller.log").write_text("controller ERROR something\n")
-        raise twoprocess.TwoProcessError("the controller exited (1) before the emulator "
-                                         f"finished (logs in {out_dir})")
+        raise TwoProcessError("the controller exited (1) before the emulator "
+                              f"finished (logs in {out_dir})")
 
     monkeypatch.setattr(twoprocess, "run_two_process", failing)
     monkeypatch.chdir(tmp_path)

@@ -29,7 +29,7 @@ import can
 import pytest
 from odrive_rig import ThreadedAxis
 
-from etwrv.runners.twoprocess import embedded_bus_config
+from etwrv.runners.busconfig import embedded_bus_config
 from etwrv_can.odrive import AxisError, AxisState, Cmd
 
 odrive_can = pytest.importorskip("odrive_can")

@@ -11,8 +11,9 @@ import pytest
 
 from etwrv.analysis.busmetrics import bus_metrics
 from etwrv.analysis.trace import COLUMNS
+from etwrv.runners.busconfig import TwoProcessError
 from etwrv.runners.runfiles import fault_names, join_traces
-from etwrv.runners.twoprocess import TwoProcessError, run_two_process
+from etwrv.runners.twoprocess import run_two_process
 from etwrv_can.busload import frame_bits
 from firmware_py.signals import FAULT_FALL, FAULT_SATURATED
 from plant_emulator.plant_sim import TRACE_COLUMNS

@@ -35,7 +35,7 @@ RESULT_FILES = (
 
 def prepare(scenario_name: str, controller: str, out: Path) -> list[Path]:
     """Write scenario.json and controller_config.json into ``out``; return the paths."""
-    from etwrv.runners.inprocess import default_control_config
+    from etwrv.runners.controlconfig import default_control_config
     from plant_emulator.scenario import load_scenario
 
     out.mkdir(parents=True, exist_ok=True)

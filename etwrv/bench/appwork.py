@@ -25,7 +25,7 @@ from typing import Any
 import can
 from can.interfaces.virtual import VirtualBus
 
-from etwrv.runners.inprocess import default_control_config
+from etwrv.runners.controlconfig import default_control_config
 from firmware_py.app import AppConfig, ControllerApp
 from firmware_py.loop import TRIGGER_SYNC
 from firmware_py.safety import LifeState

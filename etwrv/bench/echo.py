@@ -27,13 +27,13 @@ from typing import Any
 
 import can
 
+from etwrv.runners.busconfig import bus_arguments, open_config_bus
 from etwrv_can.codec import Codec
 from etwrv_can.link import (
     CTRL_STATUS_ID,
     PLANT_TRUTH_ID,
     RIDER_CMD_ID,
     add_bus_arguments,
-    open_bus,
     open_bus_from_args,
 )
 
@@ -120,24 +120,11 @@ def _helper_main(role: str, bus: can.BusABC, period_s: float) -> int:
             deadline += ((now - deadline) // period_s + 1) * period_s
 
 
-def bus_cli_arguments(config: dict[str, Any]) -> list[str]:
-    """The can.cli options selecting ``config`` (the same as the two-process runner's)."""
-    from etwrv.runners.twoprocess import bus_arguments
-
-    return bus_arguments(config)
-
-
-def open_config_bus(config: dict[str, Any]) -> can.BusABC:
-    """Open the bus described by a twoprocess-style config dict."""
-    kwargs = {k: v for k, v in config.items() if k not in ("interface", "channel")}
-    return open_bus(channel=config.get("channel"), interface=config["interface"], **kwargs)
-
-
 def start_helper(role: str, config: dict[str, Any], bus: can.BusABC,
                  period_s: float = 0.002, timeout_s: float = 20.0) -> subprocess.Popen[bytes]:
     """Start the helper process and complete the handshake on ``bus``."""
     cmd = [sys.executable, "-m", "etwrv.bench.echo", role, "--period-s", repr(period_s),
-           *bus_cli_arguments(config)]
+           *bus_arguments(config)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     ping = _control(RIDER_CMD_ID)
     give_up = time.monotonic() + timeout_s

@@ -38,7 +38,8 @@ from typing import Any
 import can
 import numpy as np
 
-from etwrv.bench.echo import IMU_TX3_ID, open_config_bus, start_helper, stop_helper
+from etwrv.bench.echo import IMU_TX3_ID, start_helper, stop_helper
+from etwrv.runners.busconfig import open_config_bus, run_bus_config
 from etwrv_can.codec import Codec
 from firmware_py.control.config import ControlConfig
 from firmware_py.fixed.select import make_control_step
@@ -173,11 +174,9 @@ def realtime_benchmark(duration_s: float, rate_hz: float = 500.0,
                        bus_config: dict[str, Any] | None = None,
                        backend: str = "float") -> dict[str, Any]:
     """Both loops for ``duration_s`` each (naive first, before any real-time set-up)."""
-    from etwrv.runners.twoprocess import configured_bus, embedded_bus_config
-
     if not (duration_s > 0.0 and rate_hz > 0.0):
         raise ValueError("duration and rate must be > 0")
-    config = bus_config or configured_bus() or embedded_bus_config()
+    config = run_bus_config(bus_config)
     period = 1.0 / rate_hz
     max_cycles = int(duration_s * rate_hz * 1.2) + 100
     bus = open_config_bus(config)

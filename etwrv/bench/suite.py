@@ -160,11 +160,12 @@ def bench_lockstep(echo_cycles: int = 2000) -> tuple[dict[str, float], dict[str,
     """fig4 in lockstep over the default bus, and the raw echo on a bus of the same kind."""
     from etwrv.bench.appwork import app_work_us
     from etwrv.bench.echo import echo_cycles_per_s
-    from etwrv.runners.twoprocess import configured_bus, embedded_bus_config, run_two_process
+    from etwrv.runners.busconfig import run_bus_config
+    from etwrv.runners.twoprocess import run_two_process
     from plant_emulator.scenario import load_scenario
 
     scenario = load_scenario("fig4")
-    config = configured_bus() or embedded_bus_config()
+    config = run_bus_config()
     # The echo before and twice after the closed loop, median: the VM drifts within a run.
     echoes = [echo_cycles_per_s(config, echo_cycles)]
     with tempfile.TemporaryDirectory(prefix="etwrv-bench-") as tmp:

@@ -161,7 +161,7 @@ def main(args: argparse.Namespace) -> int:
             file=sys.stderr)
         return EXIT_INTERRUPTED
     except Exception as exc:
-        from etwrv.runners.twoprocess import BusUnavailableError, TwoProcessError
+        from etwrv.runners.busconfig import BusUnavailableError, TwoProcessError
 
         if isinstance(exc, TwoProcessError) and not isinstance(exc, BusUnavailableError):
             commit_run_folder(stage, out_dir)  # the logs say what went wrong

@@ -28,15 +28,10 @@ from typing import Any
 from etwrv.analysis.buslog import BusRecorder
 from etwrv.faults.matrix import Case, case_scenario
 from etwrv.faults.procfaults import ProcessFaults
-from etwrv.twoprocess import (
-    TwoProcessError,
-    _controller_config,
-    _finish,
-    _open_recorder_bus,
-    _stop,
-    bus_arguments,
-    embedded_bus_config,
-)
+from etwrv.runners.busconfig import TwoProcessError, bus_arguments, embedded_bus_config
+from etwrv.runners.busconfig import open_config_bus as _open_recorder_bus
+from etwrv.runners.controlconfig import write_controller_config as _controller_config
+from etwrv.runners.twoprocess import _finish, _stop
 from etwrv_can.dbc import load_database
 from plant_emulator.faults import FaultSpec
 from plant_emulator.scenario import Scenario

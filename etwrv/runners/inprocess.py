@@ -21,6 +21,7 @@ import time
 from dataclasses import dataclass
 
 from etwrv.analysis.trace import Trace
+from etwrv.runners.controlconfig import default_control_config
 from firmware_py.control.config import ControlConfig
 from firmware_py.fixed.select import make_control_step
 from firmware_py.signals import FAULT_FALL, Commands, Measurements, TorqueOutput
@@ -46,27 +47,6 @@ class InProcessResult:
     faults: tuple[str, ...]
     wall_time_s: float
     controller: str
-
-
-def default_control_config(scenario: Scenario, controller: str) -> ControlConfig:
-    """The controller configuration for a scenario: the design defaults, geometry from the
-    scenario's vehicle and IMU mount, and (for lqr) gains from the linearisation."""
-    import dataclasses
-
-    params = scenario.vehicle_params()
-    imu = scenario.imu_params()
-    cfg = ControlConfig(
-        wheel_radius_m=params.wheel_radius_m,
-        track_width_m=params.track_width_m,
-        imu_mount_x_m=imu.mount_x_m,
-        imu_mount_z_m=imu.mount_z_m,
-    )
-    if controller == "lqr":
-        from etwrv.runners.lqr_design import lqr_gains
-
-        k_p, k_y = lqr_gains(params)
-        cfg = dataclasses.replace(cfg, lqr_posture_gains=k_p, lqr_yaw_gains=k_y)
-    return cfg
 
 
 STAND_S = 0.5

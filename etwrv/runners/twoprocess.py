@@ -9,11 +9,11 @@ the controller with SIGTERM, joins both processes' traces into ``trace.csv`` (th
 :mod:`etwrv.analysis.trace`), and writes ``metrics.json`` (the in-process metrics plus
 ``interrupted``, ``bus`` and ``processes``) and ``plot.png``.
 
-The bus: python-can's configuration when it names an interface (``CAN_INTERFACE`` etc., or a
-can.conf), otherwise python-can's ``udp_multicast`` on a group and port of this run's own, so
-concurrent runs never hear each other. ``OUT/commands.txt`` holds both command lines as they
-ran, every bus setting included (udp_multicast's port too, also when it came from can.conf or
-CAN_CONFIG), written once both processes have started.
+The bus (etwrv.runners.busconfig): python-can's configuration when it names an interface
+(``CAN_INTERFACE`` etc., or a can.conf), otherwise python-can's ``udp_multicast`` on a group and
+port of this run's own, so concurrent runs never hear each other. ``OUT/commands.txt`` holds
+both command lines as they ran, every bus setting included (udp_multicast's port too, also when
+it came from can.conf or CAN_CONFIG), written once both processes have started.
 """
 
 from __future__ import annotations
@@ -21,7 +21,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import random
 import shlex
 import signal
 import subprocess
@@ -30,85 +29,27 @@ import time
 from pathlib import Path
 from typing import Any
 
-import can
-import can.util
-
 from etwrv.analysis.buslog import BusRecorder
 from etwrv.analysis.busmetrics import bus_metrics
 from etwrv.analysis.metrics import compute_metrics, interrupted_metrics
 from etwrv.analysis.plot import run_title
+from etwrv.runners.busconfig import (
+    TwoProcessError,
+    bus_arguments,
+    check_bus,
+    open_config_bus,
+    run_bus_config,
+)
+from etwrv.runners.controlconfig import write_controller_config
 from etwrv.runners.runfiles import fault_names, join_traces
-from etwrv_can.cliargs import bus_error
-from etwrv_can.link import IMU_IDS, open_bus
+from etwrv_can.link import IMU_IDS
 from plant_emulator.scenario import Scenario
 
 IMU_TX3_ID = IMU_IDS[-1]  # the last frame of a sample: one per published sample
 
 MODES = ("lockstep", "realtime")
-# python-can interfaces that live inside one process and so cannot join the two.
-IN_PROCESS_INTERFACES = ("virtual",)
 PROGRESS_TTY_S = 0.5  # a \r-updated line on a terminal
 PROGRESS_LINE_S = 1.0  # one line per second when stderr is a file or a pipe
-
-
-class TwoProcessError(OSError):
-    """One of the processes failed or the run timed out (message says which)."""
-
-
-class BusUnavailableError(TwoProcessError):
-    """The bus could not be opened, or cannot join two processes (a configuration error)."""
-
-
-def embedded_bus_config(seed: int | None = None) -> dict[str, Any]:
-    """A udp_multicast group and port of this run's own (IPv4, link-local TTL)."""
-    rng = random.Random(seed if seed is not None else (os.getpid() << 20) ^ time.time_ns())
-    group = f"239.{rng.randint(1, 254)}.{rng.randint(1, 254)}.{rng.randint(1, 254)}"
-    return {"interface": "udp_multicast", "channel": group, "port": rng.randint(20000, 60000)}
-
-
-def configured_bus() -> dict[str, Any] | None:
-    """python-can's configuration (can.conf, then CAN_INTERFACE/CAN_CHANNEL/CAN_CONFIG) when it
-    names an interface, every key of it (udp_multicast's port too), else None."""
-    config = {**can.util.load_file_config(), **can.util.load_environment_config()}
-    if config.get("interface"):
-        return {k: v for k, v in config.items() if v is not None and v != ""}
-    return None
-
-
-def bus_arguments(config: dict[str, Any]) -> list[str]:
-    """The can.cli options selecting ``config`` for a child process: every setting, so that a
-    command line pasted from commands.txt lands on the same bus whatever the environment."""
-    args = ["-i", str(config["interface"])]
-    if config.get("channel") is not None:
-        args += ["-c", str(config["channel"])]
-    if config.get("bitrate"):
-        args += ["-b", str(config["bitrate"])]
-    extra = [f"{k}={v}" for k, v in config.items() if k not in ("interface", "channel", "bitrate")]
-    if extra:
-        args += ["--bus-kwargs", *extra]
-    return args
-
-
-def check_bus(config: dict[str, Any]) -> None:
-    """Refuse a bus that cannot carry two processes (python-can's in-process ``virtual``)."""
-    interface = str(config.get("interface"))
-    if interface in IN_PROCESS_INTERFACES:
-        raise BusUnavailableError(
-            f"the configured bus is python-can's {interface!r} interface (CAN_INTERFACE or "
-            "can.conf), which lives inside one process and cannot join the controller and the "
-            "emulator; use --mode inprocess, or unset CAN_INTERFACE (a udp_multicast bus of "
-            "the run's own), or choose udp_multicast/socketcan"
-        )
-
-
-def _open_recorder_bus(config: dict[str, Any]) -> can.BusABC:
-    kwargs = {k: v for k, v in config.items() if k not in ("interface", "channel")}
-    try:
-        return open_bus(channel=config.get("channel"), interface=config["interface"], **kwargs)
-    except Exception as exc:
-        raise BusUnavailableError(
-            bus_error(exc, str(config["interface"]), config.get("channel"))
-        ) from exc
 
 
 def _tail(path: Path, lines: int = 15) -> str:
@@ -198,10 +139,10 @@ def run_two_process(
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     out = Path(out_dir)
-    config = bus_config or configured_bus() or embedded_bus_config()
+    config = run_bus_config(bus_config)
     check_bus(config)
     # Open the bus first: a bus that does not open is a one-line error and leaves no files.
-    probe = _open_recorder_bus(config)
+    probe = open_config_bus(config)
     out.mkdir(parents=True, exist_ok=True)
     recorder = None
     if bus_log is not None:
@@ -222,9 +163,7 @@ def run_two_process(
         *(["--no-realtime"] if mode == "lockstep" else []),
         *controller_args,
     ]
-    config_file = _controller_config(scenario, controller, out)
-    if config_file is not None:
-        ctrl_cmd += ["--config", config_file.name]
+    ctrl_cmd += ["--config", write_controller_config(scenario, controller, out).name]
     emu_cmd = [
         py, "-m", "plant_emulator", *bus_args, "--scenario", "scenario.json",
         "--mode", mode, "--out", ".", *emulator_args,
@@ -297,28 +236,6 @@ def _finish_interrupted(scenario: Scenario, mode: str, controller: str, out: Pat
         metrics = interrupted_metrics(scenario, mode, controller, f"no complete result: {exc}")
         (out / "metrics.json").write_text(json.dumps(metrics, indent=1, default=str))
     return metrics
-
-
-def _controller_config(scenario: Scenario, controller: str, out: Path) -> Path | None:
-    """The in-process runner's configuration for this scenario (geometry, LQR gains), as JSON."""
-    from etwrv.runners.inprocess import default_control_config
-
-    cfg = default_control_config(scenario, controller)
-    path = out / "controller_config.json"
-    path.write_text(json.dumps(_config_dict(cfg), indent=1))
-    return path
-
-
-def _config_dict(cfg: Any) -> dict[str, Any]:
-    """Only the settings that differ from ControlConfig's defaults (geometry, LQR gains)."""
-    import dataclasses
-
-    default = type(cfg)()
-    return {
-        f.name: (list(v) if isinstance(v := getattr(cfg, f.name), tuple) else v)
-        for f in dataclasses.fields(cfg)
-        if getattr(cfg, f.name) != getattr(default, f.name)
-    }
 
 
 def _finish(

@@ -24,7 +24,8 @@ from typing import Any
 import numpy as np
 
 from etwrv.analysis.metrics import compute_metrics
-from etwrv.runners.inprocess import default_control_config, run_inprocess
+from etwrv.runners.controlconfig import default_control_config
+from etwrv.runners.inprocess import run_inprocess
 from plant_emulator.scenario import load_scenario
 
 CASES: dict[str, dict[str, float]] = {
