@@ -161,6 +161,7 @@ def bench_lockstep(echo_cycles: int = 2000) -> tuple[dict[str, float], dict[str,
     from etwrv.bench.appwork import app_work_us
     from etwrv.bench.echo import echo_cycles_per_s
     from etwrv.runners.busconfig import run_bus_config
+    from etwrv.runners.modes import Mode
     from etwrv.runners.twoprocess import run_two_process
     from plant_emulator.scenario import load_scenario
 
@@ -170,7 +171,7 @@ def bench_lockstep(echo_cycles: int = 2000) -> tuple[dict[str, float], dict[str,
     echoes = [echo_cycles_per_s(config, echo_cycles)]
     with tempfile.TemporaryDirectory(prefix="etwrv-bench-") as tmp:
         # No bus recorder: the two processes of the closed loop only, as in the echo.
-        metrics = run_two_process(scenario, "lockstep", "fwnn", Path(tmp), progress=False,
+        metrics = run_two_process(scenario, Mode.LOCKSTEP, "fwnn", Path(tmp), progress=False,
                                   write_plot=False, bus_log=None)
     emulator = metrics["processes"]["emulator"]
     cycles_per_s = emulator["samples"] / emulator["run_wall_s"]

@@ -14,7 +14,8 @@ from typing import Any
 from etwrv.analysis.metrics import EXIT_INTERRUPTED, outcome
 from etwrv.analysis.trace import Trace
 from etwrv.commands.console import say
-from etwrv.commands.run import MODES, run_to_dir
+from etwrv.commands.run import run_to_dir
+from etwrv.runners.modes import MODE_NAMES, Mode
 from etwrv.runners.runfiles import (
     check_run_folder,
     commit_run_folder,
@@ -35,7 +36,8 @@ def add_subparser(subparsers: Any) -> None:
     p = subparsers.add_parser("compare", help="run fwnn, fbfn and lqr on one scenario",
                               formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("scenario", help="shipped scenario name or path to a .toml")
-    p.add_argument("--mode", choices=MODES, default="inprocess", help="how each run runs")
+    p.add_argument("--mode", choices=MODE_NAMES, default=Mode.INPROCESS,
+                   help="how each run runs")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="output folder; default runs/compare-NAME (a previous one becomes "
                         "DIR.prev)")
@@ -70,7 +72,7 @@ def main(args: argparse.Namespace) -> int:
     try:
         for controller in CONTROLLERS:
             sub = stage / controller
-            metrics = run_to_dir(scenario, args.mode, controller, sub,
+            metrics = run_to_dir(scenario, Mode(args.mode), controller, sub,
                                  progress=not args.quiet)
             metrics.pop("_wall_time_s", None)
             rows.append(metrics)

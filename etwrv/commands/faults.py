@@ -22,9 +22,8 @@ from pathlib import Path
 from typing import Any
 
 from etwrv.faults.matrix import Case, MatrixError, load_matrix
+from etwrv.runners.modes import BUS_MODE_NAMES as MODES
 from etwrv_can.cliargs import int_range, positive_int
-
-MODES = ("lockstep", "realtime")
 
 
 def add_subparser(subparsers: Any) -> None:

@@ -22,6 +22,7 @@ from etwrv.analysis.metrics import (
     outcome,
 )
 from etwrv.commands.console import say, summary_lines
+from etwrv.runners.modes import DEFAULT_MODE, MODE_NAMES, Mode
 from etwrv.runners.runfiles import (
     check_log_name,
     check_run_folder,
@@ -35,8 +36,6 @@ from firmware_py.control.config import CONTROLLERS
 from firmware_py.fixed.select import BACKENDS
 from plant_emulator.scenario import Scenario, load_scenario
 
-MODES = ("inprocess", "lockstep", "realtime")
-DEFAULT_MODE = "lockstep"
 DEFAULT_BUS_LOG = "bus.log"
 
 
@@ -49,7 +48,7 @@ def add_subparser(subparsers: Any) -> None:
                "3 fell or a fault latched, 130 interrupted (docs/processes.md).",
     )
     p.add_argument("scenario", help="shipped scenario name (fig3, fig4) or path to a .toml")
-    p.add_argument("--mode", choices=MODES, default=DEFAULT_MODE,
+    p.add_argument("--mode", choices=MODE_NAMES, default=DEFAULT_MODE,
                    help="inprocess: one process, no bus; lockstep: two processes on a bus, the "
                         "emulator is the clock; realtime: two processes, each on its own clock")
     p.add_argument("--controller", choices=CONTROLLERS, default=default_of(AppConfig, "controller"),
@@ -81,22 +80,22 @@ def run_inprocess_to_dir(scenario: Scenario, controller: str, out_dir: Path,
     from etwrv.runners.inprocess import run_inprocess
 
     result = run_inprocess(scenario, controller, backend=backend)
-    metrics = compute_metrics(result.trace, scenario, "inprocess", controller,
+    metrics = compute_metrics(result.trace, scenario, Mode.INPROCESS, controller,
                               faults=result.faults)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
     result.trace.write_csv(out_dir / "trace.csv")
     plot_run(result.trace, out_dir / "plot.png",
-             title=run_title(scenario.name, controller, "inprocess", backend))
+             title=run_title(scenario.name, controller, Mode.INPROCESS, backend))
     metrics["_wall_time_s"] = round(result.wall_time_s, 3)
     return metrics
 
 
-def run_to_dir(scenario: Scenario, mode: str, controller: str, out_dir: Path,
+def run_to_dir(scenario: Scenario, mode: Mode, controller: str, out_dir: Path,
                backend: str = "float", bus_log: str = DEFAULT_BUS_LOG,
                progress: bool | None = None) -> dict[str, Any]:
     """Dispatch on the mode (lockstep/realtime live in etwrv.runners.twoprocess)."""
-    if mode == "inprocess":
+    if mode == Mode.INPROCESS:
         return run_inprocess_to_dir(scenario, controller, out_dir, backend)
     twoprocess = importlib.import_module("etwrv.runners.twoprocess")
     metrics: dict[str, Any] = twoprocess.run_two_process(
@@ -108,7 +107,7 @@ def run_to_dir(scenario: Scenario, mode: str, controller: str, out_dir: Path,
 
 def check_mode_options(args: argparse.Namespace) -> None:
     """Options that do not apply to the chosen mode are errors, not silently ignored."""
-    if args.mode == "inprocess":
+    if args.mode == Mode.INPROCESS:
         for flag, given in (("--bus-log", args.bus_log is not None), ("--force", args.force)):
             if given:
                 raise ValueError(f"{flag} applies to the two-process modes (lockstep, "
@@ -129,18 +128,19 @@ def _mark_interrupted(stage: Path, scenario: Scenario, mode: str, controller: st
 def main(args: argparse.Namespace) -> int:
     """Entry point of `etwrv run` (bad arguments raise ValueError: exit 2 in etwrv.cli)."""
     check_mode_options(args)
+    mode = Mode(args.mode)
     scenario = load_scenario(args.scenario)
     out_dir = check_run_folder(args.out if args.out is not None
                                else Path("runs") / scenario.name)
     bus_log = check_log_name(args.bus_log if args.bus_log is not None else DEFAULT_BUS_LOG)
-    if args.mode != "inprocess":  # bus-load guard (refuses > 80 % unless --force)
+    if mode != Mode.INPROCESS:  # bus-load guard (refuses > 80 % unless --force)
         from etwrv_can.busguard import check_bus_load
 
         check_bus_load(scenario.control_rate_hz, force=args.force)
     from plant_emulator.faults import parse_fault_option
 
     faults = (*scenario.faults, *(parse_fault_option(text) for text in args.fault))
-    if faults and args.mode == "inprocess":
+    if faults and mode == Mode.INPROCESS:
         raise ValueError("faults need --mode lockstep or realtime (the emulator plays them); "
                          "drop --fault or choose a two-process mode")
     stage = staging_folder(out_dir)
@@ -148,13 +148,13 @@ def main(args: argparse.Namespace) -> int:
         if faults:  # the emulator plays them; stall/hog/kill need etwrv's process control
             from etwrv.faults.runner import run_with_faults
 
-            metrics = run_with_faults(scenario, faults, args.mode, args.controller, stage,
+            metrics = run_with_faults(scenario, faults, mode, args.controller, stage,
                                       args.backend, bus_log)
         else:
-            metrics = run_to_dir(scenario, args.mode, args.controller, stage, args.backend,
+            metrics = run_to_dir(scenario, mode, args.controller, stage, args.backend,
                                  bus_log, progress=not args.quiet)
     except KeyboardInterrupt:
-        _mark_interrupted(stage, scenario, args.mode, args.controller)
+        _mark_interrupted(stage, scenario, mode, args.controller)
         previous = commit_run_folder(stage, out_dir)
         say(f"interrupted: what was complete is in {out_dir}/ (metrics.json: "
             '"interrupted": true)' + (f"; the previous run is {previous}" if previous else ""),

@@ -41,13 +41,13 @@ from etwrv.runners.busconfig import (
     run_bus_config,
 )
 from etwrv.runners.controlconfig import write_controller_config
+from etwrv.runners.modes import BUS_MODE_NAMES, BUS_MODES, Mode
 from etwrv.runners.runfiles import fault_names, join_traces
 from etwrv_can.link import IMU_IDS
 from plant_emulator.scenario import Scenario
 
 IMU_TX3_ID = IMU_IDS[-1]  # the last frame of a sample: one per published sample
 
-MODES = ("lockstep", "realtime")
 PROGRESS_TTY_S = 0.5  # a \r-updated line on a terminal
 PROGRESS_LINE_S = 1.0  # one line per second when stderr is a file or a pipe
 
@@ -113,7 +113,7 @@ class _Progress:
 
 def run_two_process(
     scenario: Scenario,
-    mode: str = "lockstep",
+    mode: str = Mode.LOCKSTEP,
     controller: str = "fwnn",
     out_dir: str | Path = "runs/latest",
     *,
@@ -136,8 +136,8 @@ def run_two_process(
     ``interrupted`` true. Raises BusUnavailableError before anything is written when the bus cannot
     be opened, TwoProcessError when a process fails.
     """
-    if mode not in MODES:
-        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    if mode not in BUS_MODES:
+        raise ValueError(f"mode must be one of {BUS_MODE_NAMES}, got {mode!r}")
     out = Path(out_dir)
     config = run_bus_config(bus_config)
     check_bus(config)
@@ -148,7 +148,7 @@ def run_two_process(
     if bus_log is not None:
         recorder = BusRecorder(probe, out / bus_log,
                                sample_period_s=1.0 / scenario.control_rate_hz
-                               if mode == "lockstep" else None)
+                               if mode == Mode.LOCKSTEP else None)
     else:
         probe.shutdown()
     bus_args = bus_arguments(config)
@@ -157,10 +157,10 @@ def run_two_process(
     py = sys.executable
     ctrl_cmd = [
         py, "-m", "firmware_py", *bus_args,
-        "--trigger", "sync" if mode == "lockstep" else "timer",
+        "--trigger", "sync" if mode == Mode.LOCKSTEP else "timer",
         "--rate-hz", repr(rate), "--controller", controller, "--backend", backend,
         "--stats-out", "controller_stats.json", "--trace-out", "controller_trace.csv",
-        *(["--no-realtime"] if mode == "lockstep" else []),
+        *(["--no-realtime"] if mode == Mode.LOCKSTEP else []),
         *controller_args,
     ]
     ctrl_cmd += ["--config", write_controller_config(scenario, controller, out).name]
