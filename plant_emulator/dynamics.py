@@ -128,8 +128,14 @@ class Vehicle:
         if not (math.isfinite(wl) and math.isfinite(wr)):
             raise ValueError("set_state: wheel angles must be finite")
         s = self.state
-        s[0], s[1], s[2], s[3] = float(x_m), float(v_m_s), float(pitch_rad), float(pitch_rate_rad_s)
-        s[4], s[5], s[6], s[7] = float(yaw_rad), float(yaw_rate_rad_s), float(wl), float(wr)
+        s[X_M] = float(x_m)
+        s[V_M_S] = float(v_m_s)
+        s[PITCH_RAD] = float(pitch_rad)
+        s[PITCH_RATE_RAD_S] = float(pitch_rate_rad_s)
+        s[YAW_RAD] = float(yaw_rad)
+        s[YAW_RATE_RAD_S] = float(yaw_rate_rad_s)
+        s[WHEEL_LEFT_RAD] = float(wl)
+        s[WHEEL_RIGHT_RAD] = float(wr)
         self.fallen = False
         self._update_accelerations()
 
@@ -218,7 +224,14 @@ class Vehicle:
         h6 = h / 6.0
         rates = self._rates
         st = self.state
-        x, v, th, wp, yaw, wy, pl, pr = st
+        x = st[X_M]
+        v = st[V_M_S]
+        th = st[PITCH_RAD]
+        wp = st[PITCH_RATE_RAD_S]
+        yaw = st[YAW_RAD]
+        wy = st[YAW_RATE_RAD_S]
+        pl = st[WHEEL_LEFT_RAD]
+        pr = st[WHEEL_RIGHT_RAD]
         stop = self._pitch_stop
         inv_r = self._inv_r
         hd = self._half_d
@@ -251,20 +264,20 @@ class Vehicle:
                 if wp * th > 0.0:
                     wp = 0.0
                 self.fallen = True
-        st[0] = x
-        st[1] = v
-        st[2] = th
-        st[3] = wp
-        st[4] = yaw
-        st[5] = wy
-        st[6] = pl
-        st[7] = pr
+        st[X_M] = x
+        st[V_M_S] = v
+        st[PITCH_RAD] = th
+        st[PITCH_RATE_RAD_S] = wp
+        st[YAW_RAD] = yaw
+        st[YAW_RATE_RAD_S] = wy
+        st[WHEEL_LEFT_RAD] = pl
+        st[WHEEL_RIGHT_RAD] = pr
         self._update_accelerations()
 
     def _update_accelerations(self) -> None:
         st = self.state
         self.v_dot_m_s2, self.pitch_acc_rad_s2, self.yaw_acc_rad_s2 = self._rates(
-            st[1], st[2], st[3], st[5]
+            st[V_M_S], st[PITCH_RAD], st[PITCH_RATE_RAD_S], st[YAW_RATE_RAD_S]
         )
 
     # ------------------------------------------------------------------ read-outs
@@ -274,18 +287,22 @@ class Vehicle:
 
     def wheel_rates_rad_s(self) -> tuple[float, float]:
         """Absolute wheel spin rates (φ̇_L, φ̇_R) from rolling without slip."""
-        v = self.state[1]
-        wy = self.state[5]
+        v = self.state[V_M_S]
+        wy = self.state[YAW_RATE_RAD_S]
         return (v + self._half_d * wy) * self._inv_r, (v - self._half_d * wy) * self._inv_r
 
     def wheel_rel_angles_rad(self) -> tuple[float, float]:
         """Wheel angles relative to the chassis (φ − θ_p), what the motor encoders see."""
         st = self.state
-        return st[6] - st[2], st[7] - st[2]
+        return st[WHEEL_LEFT_RAD] - st[PITCH_RAD], st[WHEEL_RIGHT_RAD] - st[PITCH_RAD]
 
     def energy_j(self) -> float:
         """Kinetic + potential energy [J] (potential zero with the chassis CG at axle height)."""
-        _, v, th, wp, _, wy, _, _ = self.state
+        st = self.state
+        v = st[V_M_S]
+        th = st[PITCH_RAD]
+        wp = st[PITCH_RATE_RAD_S]
+        wy = st[YAW_RATE_RAD_S]
         s = math.sin(th)
         c = math.cos(th)
         kinetic = 0.5 * (

@@ -32,7 +32,7 @@ import math
 import random
 from dataclasses import dataclass
 
-from plant_emulator.dynamics import Vehicle
+from plant_emulator.dynamics import PITCH_RAD, PITCH_RATE_RAD_S, V_M_S, YAW_RATE_RAD_S, Vehicle
 
 G_STANDARD = 9.80665
 RATE_LSB_RAD_S = math.radians(0.005)
@@ -104,10 +104,10 @@ class ImuModel:
         """Read the vehicle's current state and accelerations into the six outputs."""
         p = self.params
         st = vehicle.state
-        v = st[1]
-        th = st[2]
-        wp = st[3]
-        r = -st[5]  # counter-clockwise yaw rate
+        v = st[V_M_S]
+        th = st[PITCH_RAD]
+        wp = st[PITCH_RATE_RAD_S]
+        r = -st[YAW_RATE_RAD_S]  # counter-clockwise yaw rate
         v_dot, wp_dot, wy_dot = vehicle.accelerations()
         r_dot = -wy_dot
         s = math.sin(th)

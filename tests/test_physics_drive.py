@@ -7,7 +7,7 @@ import math
 import pytest
 
 from plant_emulator.drive import DriveModel, DriveParams
-from plant_emulator.dynamics import Vehicle
+from plant_emulator.dynamics import V_M_S, WHEEL_LEFT_RAD, WHEEL_RIGHT_RAD, X_M, Vehicle
 from plant_emulator.params import VehicleParams
 
 
@@ -104,12 +104,12 @@ def test_pll_tracks_a_moving_wheel_and_is_not_the_true_velocity() -> None:
         tq = 8.0 * math.sin(2 * math.pi * 1.5 * k * dt)
         veh.step(tq, tq, dt)
         veh.set_state(
-            x_m=veh.state[0],
-            v_m_s=veh.state[1],
+            x_m=veh.state[X_M],
+            v_m_s=veh.state[V_M_S],
             pitch_rad=0.0,  # keep the chassis upright, the wheels free (a rig)
             pitch_rate_rad_s=0.0,
-            wheel_left_rad=veh.state[6],
-            wheel_right_rad=veh.state[7],
+            wheel_left_rad=veh.state[WHEEL_LEFT_RAD],
+            wheel_right_rad=veh.state[WHEEL_RIGHT_RAD],
         )
         rel_l = veh.wheel_rel_angles_rad()[0]
         drive.measure(rel_l, dt)

@@ -6,7 +6,15 @@ import math
 
 import pytest
 
-from plant_emulator.dynamics import Vehicle
+from plant_emulator.dynamics import (
+    PITCH_RAD,
+    V_M_S,
+    WHEEL_LEFT_RAD,
+    WHEEL_RIGHT_RAD,
+    YAW_RAD,
+    YAW_RATE_RAD_S,
+    Vehicle,
+)
 from plant_emulator.linearize import (
     linearize,
     paper_disturbance_to_physical,
@@ -31,8 +39,8 @@ def test_energy_conserved_in_free_3d_motion() -> None:
     for _ in range(int(10.0 / DT)):
         veh.step(0.0, 0.0, DT, SUB)
         worst = max(worst, abs(veh.energy_j() - e0))
-        yaw_rates.append(veh.state[5])
-        pitches.append(veh.state[2])
+        yaw_rates.append(veh.state[YAW_RATE_RAD_S])
+        pitches.append(veh.state[PITCH_RAD])
     assert worst / abs(e0) < 1e-6
     # The motion really is coupled 3-D: the pendulum swings through large angles and the yaw
     # rate changes with the pitch (inertia I_y(θ_p) and the ω_p·ω_y, v·ω_y terms).
@@ -145,7 +153,7 @@ def _fall_time(p: VehicleParams, pitch0_deg: float) -> float:
     veh = Vehicle(p)
     veh.set_state(pitch_rad=math.radians(pitch0_deg))
     t = 0.0
-    while abs(veh.state[2]) < math.radians(45.0):
+    while abs(veh.state[PITCH_RAD]) < math.radians(45.0):
         veh.step(0.0, 0.0, DT, SUB)
         t += DT
         assert t < 5.0
@@ -163,7 +171,7 @@ def test_falls_from_minus_3_8_deg_within_paper_window() -> None:
     veh = Vehicle(p)
     veh.set_state(pitch_rad=math.radians(-3.8))
     veh.step(0.0, 0.0, 0.02)
-    assert veh.state[2] < math.radians(-3.8)  # falls backwards, the way it leans
+    assert veh.state[PITCH_RAD] < math.radians(-3.8)  # falls backwards, the way it leans
 
 
 def test_pitch_stop_keeps_a_fallen_vehicle_finite() -> None:
@@ -172,7 +180,7 @@ def test_pitch_stop_keeps_a_fallen_vehicle_finite() -> None:
     for _ in range(2000):
         veh.step(0.0, 0.0, DT, SUB)
     assert veh.fallen
-    assert veh.state[2] == pytest.approx(1.4)
+    assert veh.state[PITCH_RAD] == pytest.approx(1.4)
     assert all(math.isfinite(x) for x in veh.state)
 
 
@@ -181,9 +189,9 @@ def test_equal_torques_give_no_yaw() -> None:
     veh.set_state(pitch_rad=0.02, pitch_rate_rad_s=0.1)
     for _ in range(500):
         veh.step(12.0, 12.0, DT, SUB)
-    assert veh.state[4] == 0.0 and veh.state[5] == 0.0
-    assert veh.state[6] == pytest.approx(veh.state[7], abs=1e-12)
-    assert veh.state[1] != 0.0
+    assert veh.state[YAW_RAD] == 0.0 and veh.state[YAW_RATE_RAD_S] == 0.0
+    assert veh.state[WHEEL_LEFT_RAD] == pytest.approx(veh.state[WHEEL_RIGHT_RAD], abs=1e-12)
+    assert veh.state[V_M_S] != 0.0
 
 
 def test_opposite_torques_from_rest_turn_in_place() -> None:
@@ -229,17 +237,18 @@ def test_constant_lean_of_3_8_deg_held_in_simulation(
     veh = Vehicle(p)
     veh.set_state(pitch_rad=theta)
     for _ in range(int(t_end / DT)):
-        v_mid = veh.state[1] + 0.5 * DT * steady_lean_acceleration_m_s2(p, theta, veh.state[1])
+        v = veh.state[V_M_S]
+        v_mid = v + 0.5 * DT * steady_lean_acceleration_m_s2(p, theta, v)
         c = steady_lean_torque_nm(p, theta, v_mid)
         veh.step(0.5 * c, 0.5 * c, DT, SUB)
-    assert veh.state[2] == pytest.approx(theta, abs=tol)
+    assert veh.state[PITCH_RAD] == pytest.approx(theta, abs=tol)
     mp = MassProperties.from_params(p)
     a0 = mp.m12 * p.gravity_m_s2 * math.sin(theta)
     a0 /= mp.m11 * p.wheel_radius_m + mp.m12 * math.cos(theta)
     if friction == 0.0:
-        assert veh.state[1] == pytest.approx(a0 * t_end, rel=1e-9)
+        assert veh.state[V_M_S] == pytest.approx(a0 * t_end, rel=1e-9)
     else:
-        assert 0.99 * a0 * t_end < veh.state[1] < a0 * t_end
+        assert 0.99 * a0 * t_end < veh.state[V_M_S] < a0 * t_end
     # The torque that holds a lean forward is positive, and at upright it is zero.
     assert steady_lean_torque_nm(p, theta) > 0.0
     assert steady_lean_torque_nm(p, 0.0) == 0.0
