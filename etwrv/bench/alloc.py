@@ -28,13 +28,14 @@ import tracemalloc
 import types
 from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]  # the folder holding the packages (etwrv/bench/alloc.py)
 PROJECT_PACKAGES = ("firmware_py", "etwrv_can", "etwrv", "plant_emulator")
 _NUMPY_DIR = str(Path(np.__file__).resolve().parent)
+_T = TypeVar("_T")
 
 
 def project_filters() -> list[tracemalloc.Filter]:
@@ -58,12 +59,21 @@ def process_blocks(fn: Callable[[], Any], n: int, warmup: int = 1000,
     cheap (no tracing), whole process. With ``reset`` both counts are taken after reset + the
     same warm-up (the same state values, as in net_blocks); free-list entries count as
     allocated, so the float free list is filled to its limit before each count."""
+    before, after = _counts_around(fn, n, warmup, reset, sys.getallocatedblocks)
+    return after - before
+
+
+def _counts_around(fn: Callable[[], Any], n: int, warmup: int, reset: Callable[[], Any] | None,
+                   count: Callable[[], _T]) -> tuple[_T, _T]:
+    """(``count()`` after [reset and] ``warmup`` calls, ``count()`` after n more calls [and,
+    with ``reset``, the same reset and warm-up, so that both counts see the same state]), the
+    float free list refilled before each count."""
     if reset is not None:
         reset()
     for _ in range(warmup):
         fn()
     _flush_free_lists()
-    before = sys.getallocatedblocks()
+    before = count()
     for _ in range(n):
         fn()
     if reset is not None:
@@ -71,7 +81,7 @@ def process_blocks(fn: Callable[[], Any], n: int, warmup: int = 1000,
         for _ in range(warmup):
             fn()
     _flush_free_lists()
-    return sys.getallocatedblocks() - before
+    return before, count()
 
 
 _FLUSH = 256  # more than CPython's float free list holds (100)
@@ -127,27 +137,18 @@ def net_blocks(fn: Callable[[], Any], n: int, warmup: int = 1000,
     state holds as many numeric slots as before (a state that grows by a value per call is a
     leak and counts in full). A hot path that keeps one object per call leaves n blocks."""
     roots = list(roots)
+    filters = project_filters()
+
+    def count() -> tuple[int, int, int]:
+        blocks = _count(tracemalloc.take_snapshot().filter_traces(filters))
+        return (blocks, *_state_value_blocks(roots))
+
     was_tracing = tracemalloc.is_tracing()
     if not was_tracing:
         tracemalloc.start(1)
     try:
-        if reset is not None:
-            reset()
-        for _ in range(warmup):
-            fn()
-        filters = project_filters()
-        _flush_free_lists()
-        before = _count(tracemalloc.take_snapshot().filter_traces(filters))
-        state_before, slots_before = _state_value_blocks(roots)
-        for _ in range(n):
-            fn()
-        if reset is not None:
-            reset()
-            for _ in range(warmup):
-                fn()
-        _flush_free_lists()
-        after = _count(tracemalloc.take_snapshot().filter_traces(filters))
-        state_after, slots_after = _state_value_blocks(roots)
+        (before, state_before, slots_before), (after, state_after, slots_after) = (
+            _counts_around(fn, n, warmup, reset, count))
     finally:
         if not was_tracing:
             tracemalloc.stop()

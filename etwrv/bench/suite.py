@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from etwrv.bench.alloc import net_blocks, process_blocks
+from etwrv.bench.alloc import PROJECT_PACKAGES, net_blocks, process_blocks
 from etwrv.bench.reference import NumpyReferenceStep
 from etwrv_can.busguard import configured_bus_load
 from firmware_py.control.config import ControlConfig
@@ -203,9 +203,6 @@ def bench_realtime(duration_s: float) -> dict[str, Any]:
         raise OSError(f"real-time benchmark failed ({proc.returncode}): {proc.stderr[-800:]}")
     result: dict[str, Any] = json.loads(lines[-1])
     return result
-
-
-PROJECT_PACKAGES = ("firmware_py", "plant_emulator", "etwrv", "etwrv_can")
 
 
 def native_modules() -> list[str]:
