@@ -1,7 +1,7 @@
 """The whole controller cycle allocates nothing of ours: tracemalloc over many ControllerApp
 cycles (frames in through the IMU/encoder/rider readers and both ODrive clients, the safety
 monitor, the predictor, the control step, Set_Input_Torque and CTRL_STATUS encoding, the trace
-row), after a warm-up, with the probe of tests/test_allocation.py (etwrv.bench_alloc.net_blocks:
+row), after a warm-up, with the probe of tests/test_allocation.py (etwrv.bench.alloc.net_blocks:
 project files only, the replaced numeric state told apart from growth).
 
 The app is brought up to RUNNING against emulated axes (tests/test_controller_app.py's Rig,
@@ -25,7 +25,7 @@ import pytest
 from test_allocation import COMPILED
 from test_controller_app import DT, Rig
 
-from etwrv.bench_alloc import net_blocks, process_blocks
+from etwrv.bench.alloc import net_blocks, process_blocks
 from etwrv_can.codec import Codec
 from etwrv_can.ids import IMU_IDS
 from firmware_py.app import ControllerApp
@@ -157,7 +157,7 @@ def test_the_driver_sees_an_allocation_of_ours_per_cycle() -> None:
 def test_whole_controller_cycle_leaves_the_interpreter_block_count_flat() -> None:
     """The same without tracing (any build, compiled too): the interpreter's whole count."""
     app, one, _ = _driver()
-    whole = process_blocks(one, N_CYCLES, warmup=WARMUP)  # 32: etwrv.bench_alloc's noise bound
+    whole = process_blocks(one, N_CYCLES, warmup=WARMUP)  # 32: etwrv.bench.alloc's noise bound
     assert abs(whole) <= 32, whole
     assert app.safety.state == LifeState.RUNNING
 

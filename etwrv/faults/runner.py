@@ -1,7 +1,7 @@
 """Run one faulted scenario: both processes on a bus of their own, the faults, the bus log.
 
-:func:`run_faulted` is ``etwrv.twoprocess.run_two_process`` for a run that may end badly: the
-emulator gets the emulator-side faults (``--faults faults.json``), a :class:`ProcessFaults`
+:func:`run_faulted` is ``etwrv.runners.twoprocess.run_two_process`` for a run that may end
+badly: the emulator gets the emulator-side faults (``--faults faults.json``), a :class:`ProcessFaults`
 thread plays stall/hog/kill on the scenario's clock, and a controller that exits early (killed,
 crashed) does not abort the run: the emulator plays the scenario to its end, so the plant shows
 what a dead controller does to the vehicle. Writes the run folder (commands.txt, bus.log,
@@ -25,18 +25,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from etwrv.buslog import BusRecorder
+from etwrv.analysis.buslog import BusRecorder
 from etwrv.faults.matrix import Case, case_scenario
 from etwrv.faults.procfaults import ProcessFaults
-from etwrv.twoprocess import (
-    TwoProcessError,
-    _controller_config,
-    _finish,
-    _open_recorder_bus,
-    _stop,
-    bus_arguments,
-    embedded_bus_config,
-)
+from etwrv.runners.busconfig import TwoProcessError, bus_arguments, embedded_bus_config
+from etwrv.runners.busconfig import open_config_bus as _open_recorder_bus
+from etwrv.runners.controlconfig import write_controller_config as _controller_config
+from etwrv.runners.twoprocess import _finish, _stop
 from etwrv_can.ids import SIM_SYNC_ID
 from plant_emulator.faults import FaultSpec
 from plant_emulator.scenario import Scenario
@@ -161,7 +156,7 @@ def run_with_faults(scenario: Scenario, faults: Sequence[FaultSpec], mode: str,
                     controller: str, out_dir: Path, backend: str = "float",
                     bus_log: str = "bus.log") -> dict[str, Any]:
     """``etwrv run --fault ...``: the faulted run, then the usual metrics.json, trace.csv and
-    plot.png (etwrv.twoprocess), with the injected faults and process outcomes added."""
+    plot.png (etwrv.runners.twoprocess), with the injected faults and process outcomes added."""
     info = run_faulted(scenario, faults, mode, Path(out_dir), controller, backend,
                        bus_log=bus_log)
     out = Path(out_dir)

@@ -3,7 +3,7 @@
 ``ControlConfig`` is a flat frozen dataclass; ``ControlConfig.from_mapping(table)`` builds one
 from a TOML table (unknown keys, wrong types and out-of-range values raise ValueError naming the
 key). Nothing here depends on the plant: the LQR baseline's gains are numbers that the
-orchestration computes from the linearisation (etwrv/lqr_design.py) and passes in.
+orchestration computes from the linearisation (etwrv/runners/lqr_design.py) and passes in.
 """
 
 from __future__ import annotations
