@@ -17,21 +17,16 @@ around the section holds definitions, no measurements.
 from __future__ import annotations
 
 import json
-import os
-import platform
-import statistics
-import subprocess
 import sys
-import threading
 from collections.abc import Callable, Sequence
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from docrun import ROOT, run_recorded, stamp  # tools/ is not a package: found by path
+
 DATA = ROOT / "docs" / "data"
 PAGE = ROOT / "docs" / "benchmarks.md"
-LOAD_EVERY_S = 5.0
 
 Getter = Callable[[dict[str, Any]], Any]
 
@@ -82,43 +77,6 @@ TARGETS: tuple[tuple[str, Getter, Callable[[Any], str], str, Callable[[float], b
 
 # ---------------------------------------------------------------------------------- recording
 
-def _loadavg() -> tuple[float, float, float] | None:
-    try:
-        parts = Path("/proc/loadavg").read_text(encoding="ascii").split()
-        return float(parts[0]), float(parts[1]), float(parts[2])
-    except (OSError, ValueError, IndexError):
-        return None
-
-
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
-def _hypervisor() -> bool | None:
-    try:
-        return " hypervisor" in Path("/proc/cpuinfo").read_text(encoding="utf-8")
-    except OSError:
-        return None
-
-
-def _git(*args: str) -> str:
-    proc = subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, check=False)
-    return proc.stdout.strip() if proc.returncode == 0 else ""
-
-
-def machine() -> dict[str, Any]:
-    """What the figures belong to besides the code: the CPU, its count, the interpreter."""
-    return {"nproc": os.cpu_count(), "cpu": _cpu_model(), "hypervisor": _hypervisor(),
-            "python": platform.python_version(), "implementation": platform.python_implementation(),
-            "kernel": platform.release()}
-
-
 def parse_details(stderr: str) -> dict[str, str]:
     """`etwrv bench --json` prints its other figures to stderr as ``key: value`` lines."""
     details: dict[str, str] = {}
@@ -131,57 +89,19 @@ def parse_details(stderr: str) -> dict[str, str]:
     return details
 
 
-def load_summary(samples: Sequence[tuple[float, float, float]]) -> dict[str, Any]:
-    ones = [s[0] for s in samples]
-    return {"every_s": LOAD_EVERY_S, "samples": len(ones),
-            "loadavg_1m": ({"min": min(ones), "median": statistics.median(ones),
-                            "max": max(ones)} if ones else None)}
-
-
-def _utc() -> str:
-    return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
-
-
 def record(bench_args: Sequence[str]) -> Path:
     """Run `etwrv bench --json BENCH-ARGS` once and keep everything about it in docs/data/."""
-    cmd = [sys.executable, "-m", "etwrv", "bench", "--json", *bench_args]
-    samples: list[tuple[float, float, float]] = []
-    done = threading.Event()
-
-    def sample() -> None:
-        while not done.is_set():
-            value = _loadavg()
-            if value is not None:
-                samples.append(value)
-            done.wait(LOAD_EVERY_S)
-
-    start, load_start = _utc(), _loadavg()
-    sampler = threading.Thread(target=sample, daemon=True)
-    sampler.start()
-    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=False)
-    done.set()
-    sampler.join()
-    end, load_end = _utc(), _loadavg()
+    shown = " ".join(["etwrv", "bench", "--json", *bench_args])
+    proc, header = run_recorded([sys.executable, "-m", "etwrv", "bench", "--json", *bench_args],
+                                shown)
     lines = proc.stdout.strip().splitlines()
     if proc.returncode != 0 or not lines:
         sys.stderr.write(proc.stderr[-3000:])
-        raise SystemExit(f"bench_doc: `{' '.join(cmd[2:])}` exited {proc.returncode}; "
-                         "nothing recorded")
-    doc = {
-        "command": " ".join(["etwrv", "bench", "--json", *bench_args]),
-        "recorded_by": "python tools/bench_doc.py record",
-        "date_start": start, "date_end": end,
-        "commit": _git("rev-parse", "HEAD"),
-        "commit_subject": _git("log", "-1", "--format=%s")[:120],
-        "dirty": bool(_git("status", "--porcelain", "--untracked-files=no")),
-        "machine": machine(),
-        "load": {"loadavg_start": load_start, "loadavg_end": load_end,
-                 **load_summary(samples)},
-        "bench": json.loads(lines[-1]),
-        "details": parse_details(proc.stderr),
-    }
+        raise SystemExit(f"bench_doc: `{shown}` exited {proc.returncode}; nothing recorded")
+    doc = {**header, "recorded_by": "python tools/bench_doc.py record",
+           "bench": json.loads(lines[-1]), "details": parse_details(proc.stderr)}
     DATA.mkdir(parents=True, exist_ok=True)
-    path = DATA / f"bench-{start.replace(':', '')}.json"
+    path = DATA / f"bench-{stamp(header['date_start'])}.json"
     path.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n", encoding="utf-8")
     return path
 
@@ -226,7 +146,7 @@ def _machine(run: dict[str, Any]) -> str:
 
 def _commit(run: dict[str, Any]) -> str:
     commit = str(run.get("commit", ""))[:7] or "?"
-    return commit + (" + uncommitted changes" if run.get("dirty") else "")
+    return commit + (" + uncommitted source changes" if run.get("dirty") else "")
 
 
 def _row(cells: Sequence[str]) -> str:
