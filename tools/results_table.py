@@ -45,16 +45,26 @@ def _cell(value: Any, fmt: str) -> str:
     return "—" if value is None else fmt.format(value)
 
 
+def _faults(m: dict[str, Any]) -> str:
+    """The latched faults, and the controller's wall-clock sync timeouts (lockstep) if any."""
+    text = ", ".join(str(f) for f in m.get("faults") or []) or "—"
+    loop = ((m.get("processes") or {}).get("controller") or {}).get("loop") or {}
+    if loop.get("sync_timeouts"):
+        text += f" ({loop['sync_timeouts']} sync timeouts)"
+    return text
+
+
 def table(metrics: Sequence[dict[str, Any]], balanced: bool = True) -> str:
     """The Markdown table of a list of runs' metrics, in their order."""
     head = ["scenario", "controller", *(["balanced"] if balanced else []),
-            *(h for h, _, _ in COLUMNS)]
+            *(h for h, _, _ in COLUMNS), "faults"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for m in metrics:
         cells = [str(m["scenario"]), str(m["controller"])]
         if balanced:
             cells.append("yes" if m["balanced"] else "**no**")
         cells += [_cell(m.get(key), fmt) for _, key, fmt in COLUMNS]
+        cells.append(_faults(m))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -135,7 +145,11 @@ def page(data: Path = DATA) -> str:
              "`python tools/results_table.py record SCENARIO MODE`; tests/test_results_doc.py",
              "fails when this page differs from what the script renders. The targets, the three",
              "plant cases and the noise-seed statistics: [control.md](control.md) §7; every",
-             "metric of a run is in its metrics.json.", ""]
+             "metric of a run is in its metrics.json. *faults* are the latched fault bits; in",
+             "lockstep, *sync timeouts* count the controller's wall-clock `--sync-timeout-s`",
+             "expiring while it waited for the emulator's next sample (a loaded host); enough",
+             "of them latch IMU_TIMEOUT + ENCODER_TIMEOUT, torque off ([faults.md](faults.md)).",
+             ""]
     current = None
     for name, doc in runs(data):
         mode = doc["mode"]
