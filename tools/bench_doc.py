@@ -17,7 +17,9 @@ around the section holds definitions, no measurements.
 from __future__ import annotations
 
 import json
+import os
 import sys
+import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -89,11 +91,26 @@ def parse_details(stderr: str) -> dict[str, str]:
     return details
 
 
+def _short(pythonpath: str) -> str:
+    """PYTHONPATH as the reader would type it: paths inside the checkout made relative."""
+    parts = []
+    for part in pythonpath.split(os.pathsep):
+        path = Path(part).resolve()
+        parts.append(str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else part)
+    return os.pathsep.join(parts)
+
+
 def record(bench_args: Sequence[str]) -> Path:
     """Run `etwrv bench --json BENCH-ARGS` once and keep everything about it in docs/data/."""
     shown = " ".join(["etwrv", "bench", "--json", *bench_args])
-    proc, header = run_recorded([sys.executable, "-m", "etwrv", "bench", "--json", *bench_args],
-                                shown)
+    pythonpath = os.environ.get("PYTHONPATH")
+    if pythonpath:  # a compiled build (tools/build-native DIR) in front of the pure package
+        shown = f"PYTHONPATH={_short(pythonpath)} {shown}"
+    # Started outside the checkout: `python -m` puts the current folder first on sys.path, which
+    # in the checkout is the pure source and would hide a compiled build on PYTHONPATH.
+    with tempfile.TemporaryDirectory(prefix="etwrv-bench-") as cwd:
+        proc, header = run_recorded(
+            [sys.executable, "-m", "etwrv", "bench", "--json", *bench_args], shown, Path(cwd))
     lines = proc.stdout.strip().splitlines()
     if proc.returncode != 0 or not lines:
         sys.stderr.write(proc.stderr[-3000:])
