@@ -37,8 +37,11 @@ def test_every_run_names_its_command_date_machine_and_load() -> None:
     assert files
     for path in files:
         run = json.loads(path.read_text(encoding="utf-8"))
-        assert run["command"].startswith("etwrv bench"), path.name
-        assert "--json" in run["command"].split(), path.name
+        words = run["command"].split()
+        if words[0].startswith("PYTHONPATH="):  # a compiled build in front of the package
+            assert run["bench"]["native_modules"], path.name
+            words = words[1:]
+        assert words[:2] == ["etwrv", "bench"] and "--json" in words, path.name
         assert run["date_start"].startswith(path.name[len("bench-"):len("bench-") + 10])
         assert run["machine"]["nproc"] and run["machine"]["cpu"], path.name
         assert run["load"].get("loadavg_1m") or run["load"].get("note"), path.name
