@@ -50,3 +50,14 @@ def test_relative_links_resolve() -> None:
             elif frag and dest.suffix == ".md" and frag not in _anchors(dest):
                 broken.append(f"{page.relative_to(REPO)}: {target} (no such heading)")
     assert broken == []
+
+
+def test_readme_test_command_is_what_ci_runs() -> None:
+    """The README's test command and `.ci/run`'s tier 1 are the same command, word for word."""
+    command = "python -m pytest -q"
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    quick_start = readme.split("## Quick start", 1)[1].split("\n## ", 1)[0]
+    assert re.search(rf"^{re.escape(command)}\s+#", quick_start, re.M), "README quick start"
+    ci = (REPO / ".ci" / "run").read_text(encoding="utf-8")
+    tier1 = [line for line in ci.splitlines() if line.startswith('run_tier "tier 1')]
+    assert len(tier1) == 1 and tier1[0].endswith(f'" {command}'), tier1
