@@ -70,7 +70,8 @@ def test_fault_names_are_the_dbc_fault_code_table() -> None:
 
 
 def test_etwrv_fault_names_are_signals_fault_names() -> None:
-    from etwrv import metrics, runfiles
+    from etwrv.analysis import metrics
+    from etwrv.runners import runfiles
 
     assert fault_names() == runfiles.FAULT_BITS
     assert {b: n for b, n in fault_names().items()
