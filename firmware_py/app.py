@@ -92,7 +92,8 @@ class ControllerApp:
         self.right = OdriveClient(codec, OdriveClientConfig(
             node_id=config.right_node, side="right", direction=config.right_direction,
             velocity_limit_turns_s=config.vel_limit_turns_s), self.meas, send)
-        self.imu = ImuReader(codec, self.meas)
+        self.imu = ImuReader(codec, self.meas, sample_period_s=self.period_s,  # sample-triggered
+                             max_age_s=config.safety.imu_ride_through_s)
         self.rider = RiderReader(codec, self.rider_cmd)
         self.step = make_control_step(config.control, config.controller, config.backend)
         self.safety = SafetyMonitor(config.safety, self.period_s)
@@ -234,7 +235,7 @@ class ControllerApp:
         if right_new:
             self._enc_seen_r = right.encoder_seq
             self._enc_time_r_s = now
-        imu_age = now - self._imu_time_s
+        imu_age = now - self._imu_time_s + imu.sample_age_s  # a late sample's age counts
         enc_age = now - min(self._enc_time_l_s, self._enc_time_r_s)
         if self.sync and self.sync_lost:
             imu_age = enc_age = math.inf
@@ -281,7 +282,8 @@ class ControllerApp:
                 status |= FAULT_RIDER_WARNING  # tilt-back: the rider is slowed, and told
             predictor = self.predictor
             imu_lost = imu_age > self.config.safety.imu_ride_through_s
-            if predictor.fill(self.meas, imu_new, left_new, right_new, dt, imu_lost):
+            if predictor.fill(self.meas, imu_new, left_new, right_new, dt, imu_lost,
+                              imu.sample_age_s):
                 self.predicted_cycles += 1
                 status |= FAULT_PREDICTED
             self.step.update(self.meas, safety.cmd_out, dt, out, imu_new)

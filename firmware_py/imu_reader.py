@@ -16,10 +16,25 @@ assembled sample pushed out by a newer one), ``skewed`` (a complete sample whose
 more than ``max_skew_s`` apart: still used, its values belong together). Only a complete sample
 newer than the last one reaches ``Measurements`` (rad/s, m/s², ISO 8855 axes exactly as on the
 bus); ``sample_seq`` then increments and ``sample_stamp_s`` is the arrival time of its last
-frame. Plausibility: a complete sample whose pitch rate changed faster than
+frame.
+
+Age (``sample_period_s`` given: the sensor's own period): the sensor is periodic, so a sample's
+measurement time is the previous one's plus MSG_CNT's advance times the period. The advance is
+known modulo 16; the reader takes the largest advance that is not later than the arrival (the
+freshest reading consistent with causality: right for any gap, and for a delay of up to 15
+periods, 30 ms at 500 Hz; a longer delay aliases by 16 periods, docs/safety.md). The estimate
+never runs ahead of the arrival and creeps forward by ``clock_tolerance`` (a sensor clock slower
+than ours) so it re-anchors on every on-time sample. ``sample_age_s`` = arrival − measurement
+time of the newest accepted sample: 0 for an on-time stream, the delay for a delayed one. A
+sample older than ``max_age_s`` is not used (``too_old``, a timing anomaly: the ride-through
+predicts instead); a used sample older than half a period is counted ``aged`` (the predictor
+carries it forward to now, firmware_py/predictor.py).
+
+Plausibility: a complete sample whose pitch rate changed faster than
 ``max_pitch_accel_rad_s2`` (about 6x what ±50 N·m and gravity can do to the chassis, 31 rad/s²)
-since the last accepted one (+ ``pitch_rate_noise_rad_s``) is dropped as ``implausible`` (a
-missing sample for the ride-through; after ``resync_after`` in a row the next is taken).
+since the last accepted one (over their measurement times, + ``pitch_rate_noise_rad_s``) is
+dropped as ``implausible`` (a missing sample for the ride-through; after ``resync_after`` in a
+row the next is taken).
 Counter jumps are counted as ``missed_samples`` (informational). Remote frames on IMU IDs
 are counted in ``remote`` and ignored.
 
@@ -40,7 +55,8 @@ G_STANDARD = 9.80665
 RAD_PER_DEG = math.pi / 180.0
 IMU_TX1_ID, IMU_TX2_ID, IMU_TX3_ID = 0x174, 0x178, 0x17C
 REJECTIONS = ("bad_dlc", "bad_crc", "bad_status", "out_of_range")
-TIMING = ("duplicate", "late", "repeated_counter", "abandoned", "skewed")
+TIMING = ("duplicate", "late", "repeated_counter", "abandoned", "skewed", "aged", "too_old")
+COUNTER_MODULO = 16  # MSG_CNT is 4 bits
 ASSEMBLY_SLOTS = 4  # samples assembled at once (slot = MSG_CNT mod 4)
 
 
@@ -49,12 +65,28 @@ class ImuReader:
 
     def __init__(self, codec: Codec, meas: Measurements, max_skew_s: float = 0.0015,
                  counter_window_s: float = 0.008, max_pitch_accel_rad_s2: float = 200.0,
-                 pitch_rate_noise_rad_s: float = 0.2, resync_after: int = 5) -> None:
+                 pitch_rate_noise_rad_s: float = 0.2, resync_after: int = 5,
+                 sample_period_s: float | None = None, max_age_s: float = math.inf,
+                 clock_tolerance: float = 2e-4) -> None:
         if not (math.isfinite(max_skew_s) and max_skew_s > 0.0):
             raise ValueError(f"max_skew_s must be finite and > 0, got {max_skew_s!r}")
         if not (math.isfinite(counter_window_s) and counter_window_s > 0.0):
             raise ValueError(f"counter_window_s must be finite and > 0, got {counter_window_s!r}")
+        if sample_period_s is not None and not (math.isfinite(sample_period_s)
+                                                and sample_period_s > 0.0):
+            raise ValueError(f"sample_period_s must be finite and > 0, got {sample_period_s!r}")
+        if not max_age_s > 0.0:
+            raise ValueError(f"max_age_s must be > 0, got {max_age_s!r}")
+        if not (math.isfinite(clock_tolerance) and 0.0 <= clock_tolerance < 0.1):
+            raise ValueError(f"clock_tolerance must be in [0, 0.1), got {clock_tolerance!r}")
         self._meas = meas
+        self.sample_period_s = sample_period_s
+        self.max_age_s = max_age_s
+        self.clock_tolerance = clock_tolerance
+        self.sample_age_s = 0.0  # of the newest accepted sample (see the module docstring)
+        self.sample_time_s = -math.inf  # its estimated measurement time
+        self.aged = 0
+        self.too_old = 0
         self.max_pitch_accel_rad_s2 = max_pitch_accel_rad_s2
         self.pitch_rate_noise_rad_s = pitch_rate_noise_rad_s
         self.resync_after = resync_after
@@ -103,7 +135,7 @@ class ImuReader:
     def timing_total(self) -> int:
         """Sum of the timing anomalies (counted apart, never an error)."""
         return (self.duplicate + self.late + self.repeated_counter + self.abandoned
-                + self.skewed)
+                + self.skewed + self.aged + self.too_old)
 
     @property
     def rejected(self) -> int:
@@ -199,9 +231,13 @@ class ImuReader:
             return
         self._slot_have[slot] = 0
         rate = self._slot_rate[slot]
+        meas_s = self._measurement_time(0 if last < 0 else (cnt - last) & 0xF, now_s)
         if self.sample_seq and self._implausible_run < self.resync_after:
-            step = (self.max_pitch_accel_rad_s2 * (now_s - self.sample_stamp_s)
-                    + self.pitch_rate_noise_rad_s)
+            # Over the larger of the measurement and arrival intervals (lenient both ways).
+            elapsed = meas_s - self.sample_time_s
+            if elapsed < now_s - self.sample_stamp_s:
+                elapsed = now_s - self.sample_stamp_s
+            step = self.max_pitch_accel_rad_s2 * elapsed + self.pitch_rate_noise_rad_s
             change = rate[2] - self.pitch_rate_rad_s
             if change > step or change < -step:
                 self.implausible += 1
@@ -213,6 +249,14 @@ class ImuReader:
         if last >= 0:
             self.missed_samples += (cnt - last - 1) & 0xF
         self.last_counter = cnt
+        age = now_s - meas_s
+        self.sample_time_s = meas_s
+        if age > self.max_age_s:
+            self.too_old += 1  # too old to carry forward: ride through on the prediction
+            return
+        if self.sample_period_s is not None and age > 0.5 * self.sample_period_s:
+            self.aged += 1
+        self.sample_age_s = age
         acc = self._slot_acc[slot]
         self.pitch_rate_rad_s = rate[2]
         m = self._meas
@@ -224,3 +268,16 @@ class ImuReader:
         m.accel_z_m_s2 = acc[2]
         self.sample_seq += 1
         self.sample_stamp_s = now_s
+
+    def _measurement_time(self, ahead: int, now_s: float) -> float:
+        """The measurement time of a sample whose MSG_CNT advanced by ``ahead`` (module
+        docstring, "Age"); the arrival time without a sensor period or a previous sample."""
+        period = self.sample_period_s
+        prev = self.sample_time_s
+        if period is None or ahead == 0 or prev == -math.inf:
+            return now_s
+        # The largest advance ≡ ahead (mod 16) not later than the arrival (+ half a period).
+        slack = (now_s - prev) / period + 0.5 - ahead
+        elapsed = ahead + COUNTER_MODULO * (int(slack // COUNTER_MODULO) if slack > 0 else 0)
+        meas_s = prev + elapsed * period * (1.0 + self.clock_tolerance)
+        return now_s if meas_s > now_s else meas_s

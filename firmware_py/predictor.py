@@ -24,6 +24,12 @@ are present::
 * encoders missing, IMU present: the wheel rates follow from v⁻ and the measured gyro (one wheel
   present: the other from it and the last wheel-speed difference).
 * both missing: pure prediction (the interval of docs/safety.md bounds how long).
+* IMU present but late (a delayed or skewed sample, its age known from MSG_CNT,
+  firmware_py/imu_reader.py): the measurement is carried forward to now with the model and the
+  torques applied since (a ring of the last ``history_cycles`` pitch estimates and torques):
+  gyro_y += Σ dt·(A43·θ̂_k + B4·C_θ,k + d_ω) over the n cycles of its age, and the specific
+  force is rotated by the pitch change over them, so the step sees a present sample
+  (docs/safety.md, "Late samples"). The disturbance is not learnt from a carried sample.
 
 Real-time safe after construction: ``fill``/``learn`` allocate nothing.
 """
@@ -96,8 +102,16 @@ class SamplePredictor:
 
     def __init__(self, config: ControlConfig, period_s: float,
                  disturbance_time_constant_s: float = 0.5,
-                 sync_time_constant_s: float = 0.02) -> None:
+                 sync_time_constant_s: float = 0.02, history_cycles: int = 128) -> None:
+        if not 1 <= history_cycles <= 100_000:
+            raise ValueError(f"history_cycles must be in [1, 100000], got {history_cycles!r}")
         self.cfg = config
+        self.period_s = period_s
+        self.history_cycles = history_cycles
+        self._hist_pitch = [0.0] * history_cycles  # θ̂_k after cycle k (ring)
+        self._hist_torque = [0.0] * history_cycles  # C_θ applied from cycle k on
+        self._hist_i = 0  # the slot of the next cycle
+        self._hist_n = 0  # cycles held so far (≤ history_cycles)
         self.a43, self.b4, self.a23, self.b2 = nominal_model(config)
         self.radius_m = config.wheel_radius_m
         self.gain = wheel_rate_kalman_gain(self.a43, self.a23, self.radius_m, period_s)
@@ -122,6 +136,9 @@ class SamplePredictor:
         self._gyro_z = 0.0
         self.started = False
         self.last_real = False  # the previous cycle had both sensors
+        self.carried = False  # this cycle's IMU sample was late and carried forward
+        self.carried_samples = 0
+        self._hist_n = 0
 
     def start(self, pitch_rad: float, pitch_rate_rad_s: float, speed_m_s: float) -> None:
         """Take the estimator's state as the starting point (at release)."""
@@ -133,14 +150,19 @@ class SamplePredictor:
         self.last_real = False
 
     def fill(self, m: Measurements, imu_new: bool, left_new: bool, right_new: bool,
-             dt_s: float, imu_lost: bool = False) -> bool:
+             dt_s: float, imu_lost: bool = False, imu_sample_age_s: float = 0.0) -> bool:
         """Predict one period; write synthesized values into the missing slots of ``m``.
 
         ``imu_lost``: the IMU is gone beyond its ride-through interval; only then does the
         wheel-rate Kalman filter correct the prediction (measured: within the interval the
-        learnt-disturbance prediction alone is better, docs/safety.md). Returns True when
-        anything was synthesized (the cycle runs on a prediction).
+        learnt-disturbance prediction alone is better, docs/safety.md). ``imu_sample_age_s``:
+        the new IMU sample's age (the reader's ``sample_age_s``); half a period or more and it
+        is carried forward (module docstring). Returns True when anything was synthesized (the
+        cycle runs on a prediction).
         """
+        self.carried = False
+        if imu_new and imu_sample_age_s >= 0.5 * self.period_s:
+            self._carry_forward(m, imu_sample_age_s)
         th = self.pitch_rad
         u = self.torque_nm
         acc_w = self.a43 * th + self.b4 * u + self.dist_pitch_rad_s2
@@ -197,6 +219,44 @@ class SamplePredictor:
                 m.right_rel_angle_rad += right * dt_s
         return True
 
+    def _carry_forward(self, m: Measurements, age_s: float) -> None:
+        """Bring a late IMU sample to now: the model over its age with the torques applied."""
+        n = int(age_s / self.period_s + 0.5)
+        if n > self._hist_n:
+            n = self._hist_n
+        if n <= 0:
+            return
+        dt = self.period_s
+        size = self.history_cycles
+        hp = self._hist_pitch
+        ht = self._hist_torque
+        a43 = self.a43
+        b4 = self.b4
+        d = self.dist_pitch_rad_s2
+        rate = m.gyro_y_rad_s
+        dpitch = 0.0
+        i = self._hist_i - n
+        if i < 0:
+            i += size
+        k = 0
+        while k < n:
+            rate += dt * (a43 * hp[i] + b4 * ht[i] + d)
+            dpitch += dt * rate
+            i += 1
+            if i == size:
+                i = 0
+            k += 1
+        m.gyro_y_rad_s = rate
+        # The specific force of the chassis pitched dpitch further (gravity's direction).
+        c = math.cos(dpitch)
+        s = math.sin(dpitch)
+        ax = m.accel_x_m_s2
+        az = m.accel_z_m_s2
+        m.accel_x_m_s2 = ax * c - az * s
+        m.accel_z_m_s2 = az * c + ax * s
+        self.carried = True
+        self.carried_samples += 1
+
     def _synth_imu(self, m: Measurements, pitch: float, rate: float, acc_v: float,
                    acc_w: float, enc_new: bool) -> None:
         c = self.cfg
@@ -223,6 +283,23 @@ class SamplePredictor:
         """After the step: with the IMU real, the step's estimate is the new state (and, with
         both sensors real two cycles running, the model's one-step residual updates the
         disturbance, low-pass); without it the filter keeps its own state."""
+        size = self.history_cycles
+        i = self._hist_i
+        self._hist_pitch[i] = pitch_rad
+        self._hist_torque[i] = torque_nm
+        i += 1
+        self._hist_i = 0 if i == size else i
+        if self._hist_n < size:
+            self._hist_n += 1
+        if imu_real and self.carried:
+            # The carried sample stands for now, but its model error must not be learnt.
+            self.last_real = False
+            self.torque_nm = torque_nm
+            self._est_pitch = pitch_rad
+            self.pitch_rad = pitch_rad
+            self.pitch_rate_rad_s = pitch_rate_rad_s
+            self.speed_m_s = speed_m_s if enc_real else self._pred_speed
+            return
         if imu_real and enc_real and self.last_real:
             beta = dt_s / (self.disturbance_time_constant_s + dt_s)
             self.dist_pitch_rad_s2 += beta * ((pitch_rate_rad_s - self._pred_rate) / dt_s)

@@ -1,0 +1,135 @@
+"""Late IMU samples (issue 16, a delayed sample is a timing anomaly): the reader knows a sample's
+age from MSG_CNT and the sensor period, the predictor carries it forward to now with the model
+and the torques applied since, and a delayed stream is ridden through at bus level (lockstep
+rig, fig3 riding)."""
+
+from __future__ import annotations
+
+import math
+
+import can
+import numpy as np
+import pytest
+from lockstep_rig import RunResult, run_lockstep
+
+from etwrv_can.codec import Codec
+from firmware_py.control.config import ControlConfig
+from firmware_py.imu_reader import ImuReader
+from firmware_py.predictor import SamplePredictor
+from firmware_py.signals import Measurements
+from plant_emulator.imu_tx import ImuTx
+
+CODEC = Codec()
+PERIOD_S = 0.002
+G = 9.80665
+
+
+def _frames(tx: ImuTx, gyro_y: float) -> list[can.Message]:
+    m = Measurements()
+    m.gyro_y_rad_s = gyro_y
+    m.accel_z_m_s2 = G
+    return [can.Message(arbitration_id=f.arbitration_id, data=bytes(f.data),
+                        is_extended_id=False) for f in tx.encode(m)]
+
+
+def _reader(max_age_s: float = 0.2) -> tuple[ImuReader, ImuTx]:
+    return ImuReader(CODEC, Measurements(), sample_period_s=PERIOD_S,
+                     max_age_s=max_age_s), ImuTx(CODEC)
+
+
+def _feed(rx: ImuReader, frames: list[can.Message], t_s: float) -> None:
+    for f in frames:
+        rx.on_frame(f, t_s)
+
+
+def test_on_time_stream_has_age_zero_and_a_delayed_one_its_delay() -> None:
+    rx, tx = _reader()
+    k = 0
+    for k in range(20):
+        _feed(rx, _frames(tx, 0.0), k * PERIOD_S)
+        assert rx.sample_age_s == pytest.approx(0.0, abs=1e-9)
+    # From here every sample is held 10 periods (20 ms): nothing for 10 periods, then the
+    # samples come on in order, each 20 ms old.
+    held = [_frames(tx, 0.0) for _ in range(30)]
+    for j, frames in enumerate(held):
+        _feed(rx, frames, (k + 1 + j + 10) * PERIOD_S)
+        assert rx.sample_age_s == pytest.approx(10 * PERIOD_S, rel=0.01), j
+    assert rx.aged == 30 and rx.too_old == 0 and rx.errors_total == 0
+    assert rx.timing()["aged"] == 30
+
+
+def test_a_gap_with_lost_samples_is_not_mistaken_for_a_delay() -> None:
+    rx, tx = _reader()
+    for k in range(5):
+        _feed(rx, _frames(tx, 0.0), k * PERIOD_S)
+    for _ in range(20):
+        _frames(tx, 0.0)  # 20 samples lost (more than the 16 the counter can tell apart)
+    _feed(rx, _frames(tx, 0.0), 25 * PERIOD_S)
+    assert rx.sample_age_s == pytest.approx(0.0, abs=1e-9)
+    assert rx.missed_samples == 20 - 16  # the counter's own (informational) view
+    assert rx.aged == 0
+
+
+def test_a_stall_of_the_reader_keeps_the_newest_sample_fresh() -> None:
+    """The controller's own lateness: 25 queued samples read at once; the newest is now."""
+    rx, tx = _reader()
+    _feed(rx, _frames(tx, 0.0), 0.0)
+    for _ in range(25):
+        _feed(rx, _frames(tx, 0.0), 25 * PERIOD_S)
+    assert rx.sample_age_s == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_sample_older_than_the_bound_is_not_used() -> None:
+    rx, tx = _reader(max_age_s=0.015)  # 7.5 periods
+    _feed(rx, _frames(tx, 0.0), 0.0)
+    _feed(rx, _frames(tx, 0.0), 11 * PERIOD_S)  # 10 periods old
+    assert rx.too_old == 1 and rx.sample_seq == 1
+
+
+def test_carry_forward_integrates_the_model_over_the_age() -> None:
+    cfg = ControlConfig()
+    p = SamplePredictor(cfg, PERIOD_S)
+    p.start(0.0, 0.0, 0.0)
+    pitch, torque = 0.02, 30.0
+    for _ in range(10):  # ten cycles at a constant pitch estimate and torque
+        p.learn(torque, pitch, 0.0, 0.0, True, True, PERIOD_S)
+    m = Measurements()
+    m.gyro_y_rad_s = 0.1
+    m.accel_z_m_s2 = G
+    assert not p.fill(m, True, True, True, PERIOD_S, False, 4 * PERIOD_S)
+    acc = p.a43 * pitch + p.b4 * torque + p.dist_pitch_rad_s2
+    assert p.carried and m.gyro_y_rad_s == pytest.approx(0.1 + 4 * PERIOD_S * acc)
+    dpitch = sum(PERIOD_S * (0.1 + (i + 1) * PERIOD_S * acc) for i in range(4))
+    assert math.atan2(-m.accel_x_m_s2, m.accel_z_m_s2) == pytest.approx(dpitch)
+    dist = p.dist_pitch_rad_s2
+    p.learn(torque, pitch, 0.1, 0.0, True, True, PERIOD_S)
+    assert p.dist_pitch_rad_s2 == dist  # no disturbance learnt from a carried sample
+    m2 = Measurements()
+    m2.gyro_y_rad_s = 0.1
+    p.fill(m2, True, True, True, PERIOD_S, False, 0.0)
+    assert not p.carried and m2.gyro_y_rad_s == 0.1  # an on-time sample is untouched
+
+
+START_S = 3.0  # riding at 0.8 m/s
+
+
+@pytest.fixture(scope="module")
+def baseline() -> RunResult:
+    return run_lockstep(duration_s=6.0)
+
+
+def _window_max_pitch_deg(run: RunResult) -> float:
+    w = (run.t_s >= START_S) & (run.t_s <= START_S + 2.5)
+    return float(np.degrees(np.max(np.abs(run.pitch_rad[w]))))
+
+
+@pytest.mark.parametrize("delay_ms", [4, 20, 30])
+def test_a_delayed_imu_stream_is_ridden_through(delay_ms: int, baseline: RunResult) -> None:
+    run = run_lockstep(faults=(f"delay:target=imu,start_s={START_S},duration_s=2.0,"
+                               f"magnitude={delay_ms}",), duration_s=6.0)
+    assert run.states_seen() == {"RUNNING"}  # no torque cut, no degradation
+    assert run.ctrl.safety.fault == 0 and run.ctrl.imu.errors_total == 0
+    assert run.ctrl.imu.aged >= 990 and run.ctrl.predictor.carried_samples >= 990
+    assert _window_max_pitch_deg(run) <= _window_max_pitch_deg(baseline) + 1.0
+    assert np.all(np.isfinite(run.torque_nm)) and np.max(np.abs(run.torque_nm)) <= 50.0
+    assert abs(run.speed_m_s[-1] - baseline.speed_m_s[-1]) < 0.1
