@@ -6,10 +6,15 @@ less than its fault-tolerant interval is ridden through (the cycle runs on a pre
 firmware_py/predictor.py) and changes no state. Beyond it, or with IMU errors beyond the
 budget, the state is ``DEGRADED``: keep balancing on what is left, ramp to standstill, warn the
 rider (FAULT_RIDER_WARNING), hold upright at standstill until the rider disables or
-``degraded_hold_s`` passed, then SAFE. Torque off only when balancing is impossible or lost:
-``SAFE`` (both sensors beyond their interval, a fall, a non-finite estimate, a stop request)
-or ``FAULT`` (a drive in error or silent, a non-finite control output, a failed bring-up).
-DEGRADED, SAFE and FAULT latch: only a restart (a human) leaves them.
+``degraded_hold_s`` passed (``encoder_lost_hold_s`` with the encoders lost: the speed is then
+predicted and creeps, docs/safety.md), then SAFE. The rider's disable (a valid RIDER_CMD with
+ENABLE = 0) in any balancing state: ramp the speed command to 0 (RUNNING → STOPPING), and at
+standstill (the low-passed speed estimate below ``standstill_speed_m_s`` with the command at
+0) SAFE without a fault bit; never while moving. Torque off only when balancing is impossible
+or lost: ``SAFE`` (both sensors beyond their interval, a fall, a non-finite estimate, a stop
+request, the rider's disable at standstill) or ``FAULT`` (a drive in error or silent, a
+non-finite control output, a failed bring-up). DEGRADED, SAFE and FAULT latch: only a restart
+(a human) leaves them.
 
 Real-time safe: :meth:`SafetyMonitor.update` allocates nothing and never raises on bad numbers.
 The monitor does no I/O; the application acts on :attr:`SafetyMonitor.state`.
@@ -75,11 +80,16 @@ class SafetyConfig:
     fall_limit_rad: float = math.radians(30.0)
     torque_limit_nm: float = 50.0
     stop_decel_m_s2: float = 0.5
-    # DEGRADED: at standstill (|v| below this with a zero speed command) hold upright this long,
-    # or until the rider disables (RIDER_CMD ENABLE = 0), then SAFE (torque 0, IDLE).
-    standstill_speed_m_s: float = 0.05  # on the speed estimate low-passed with the next field
+    # Standstill: |v| below this (the speed estimate low-passed with the next field) with the
+    # speed command at 0. The rider's disable acts only there (docs/safety.md: 0.05 m/s).
+    standstill_speed_m_s: float = 0.05
     standstill_time_constant_s: float = 0.25
+    # DEGRADED: at standstill hold upright this long, or until the rider disables (RIDER_CMD
+    # ENABLE = 0), then SAFE (torque 0, IDLE). With the encoders lost the speed is predicted
+    # and creeps by the friction the model learnt at speed, ≤ 0.012 m/s² from 0.8 m/s
+    # (docs/safety.md): 5 s keep the creep ≤ 0.06 m/s.
     degraded_hold_s: float = 30.0
+    encoder_lost_hold_s: float = 5.0
     arming_timeout_s: float = 5.0
 
     def __post_init__(self) -> None:
@@ -94,6 +104,7 @@ class SafetyConfig:
             ("standstill_speed_m_s", 0.0 < self.standstill_speed_m_s < 10.0),
             ("standstill_time_constant_s", 0.0 <= self.standstill_time_constant_s < 10.0),
             ("degraded_hold_s", 0.0 <= self.degraded_hold_s < 3600.0),
+            ("encoder_lost_hold_s", 0.0 <= self.encoder_lost_hold_s < 3600.0),
             ("arming_timeout_s", 0.0 < self.arming_timeout_s < 600.0),
         )
         for name, ok in checks:
@@ -164,6 +175,7 @@ class SafetyMonitor:
         if self.state == LifeState.ARMING:
             self.state = LifeState.RUNNING
             self.cycle_entered = cycle
+            self.speed_lp_m_s = 0.0
 
     def check_arming(self, now_s: float, cycle: int) -> None:
         """ARMING → FAULT when bring-up took longer than ``arming_timeout_s``."""
@@ -191,7 +203,6 @@ class SafetyMonitor:
             self.cause = bits
             self.cycle_entered = cycle
             self.standstill_s = 0.0
-            self.speed_lp_m_s = self.cmd_out.speed_cmd_m_s
 
     def request_stop(self, cycle: int) -> None:
         """An orderly stop (SIGTERM/SIGINT, end of run): SAFE without a fault bit."""
@@ -219,7 +230,7 @@ class SafetyMonitor:
         errors). ``drive_faults``: FAULT_DRIVE_ERROR and/or FAULT_HEARTBEAT_LOST as the drive
         clients report them. ``pitch_rad``, ``speed_m_s``: the estimates. ``rider_ok``: the
         rider command is fresh and valid; ``cmd`` is that command; ``rider_disabled``: a valid
-        command with ENABLE = 0 (the rider's disable).
+        command with ENABLE = 0 (the rider's disable: SAFE at standstill, a ramp to it first).
         """
         if self.state == LifeState.INIT or self.latched:
             return self.state
@@ -261,11 +272,19 @@ class SafetyMonitor:
             degrade |= FAULT_IMU_ERRORS
         if degrade:
             self.degrade(degrade, cycle)
+        if math.isfinite(speed_m_s):
+            self.speed_lp_m_s += self._speed_alpha * (speed_m_s - self.speed_lp_m_s)
         if self.state == LifeState.DEGRADED:
-            self._stop_and_hold(cycle, speed_m_s, rider_disabled)
+            self._stop_and_hold(cycle, rider_disabled)
             return self.state
-        self._rider(cycle, rider_ok, cmd)
+        self._rider(cycle, rider_ok, cmd, rider_disabled)
         return self.state
+
+    @property
+    def at_standstill(self) -> bool:
+        """The speed command is 0 and the low-passed speed estimate below the threshold."""
+        return (self.cmd_out.speed_cmd_m_s == 0.0
+                and abs(self.speed_lp_m_s) < self.config.standstill_speed_m_s)
 
     def output_fault(self, cycle: int) -> None:
         """The control step produced a non-finite torque: FAULT."""
@@ -282,22 +301,31 @@ class SafetyMonitor:
         else:
             out.speed_cmd_m_s = 0.0
 
-    def _stop_and_hold(self, cycle: int, speed_m_s: float, rider_disabled: bool) -> None:
+    def _stop_and_hold(self, cycle: int, rider_disabled: bool) -> None:
         """DEGRADED: ramp to 0, then hold upright until the rider disables or the hold ends."""
         self._ramp_to_zero()
-        if math.isfinite(speed_m_s):
-            self.speed_lp_m_s += self._speed_alpha * (speed_m_s - self.speed_lp_m_s)
-        still = (self.cmd_out.speed_cmd_m_s == 0.0
-                 and abs(self.speed_lp_m_s) < self.config.standstill_speed_m_s)
-        if not still:
+        if not self.at_standstill:
             self.standstill_s = 0.0
             return
         self.standstill_s += self.period_s
-        if rider_disabled or self.standstill_s >= self.config.degraded_hold_s:
+        config = self.config
+        hold = config.degraded_hold_s
+        if self.fault & FAULT_ENCODER_TIMEOUT and config.encoder_lost_hold_s < hold:
+            hold = config.encoder_lost_hold_s
+        if rider_disabled or self.standstill_s >= hold:
             self.trip(FAULT_NONE, cycle)  # SAFE at standstill; the cause stays the sensor's
 
-    def _rider(self, cycle: int, rider_ok: bool, cmd: Commands) -> None:
+    def _rider(self, cycle: int, rider_ok: bool, cmd: Commands, rider_disabled: bool) -> None:
         out = self.cmd_out
+        if rider_disabled:
+            # The rider's disable: stop first (STOPPING, no fault bit), torque off at standstill.
+            if self.state == LifeState.RUNNING:
+                self.state = LifeState.STOPPING
+                self.cycle_entered = cycle
+            self._ramp_to_zero()
+            if self.at_standstill:
+                self.trip(FAULT_NONE, cycle)
+            return
         if rider_ok and math.isfinite(cmd.speed_cmd_m_s) and math.isfinite(cmd.yaw_ref_rad):
             if self.state == LifeState.STOPPING:
                 self.state = LifeState.RUNNING

@@ -10,7 +10,7 @@ import pytest
 from lockstep_rig import RunResult, run_lockstep
 
 from firmware_py.safety import LifeState, SafetyConfig
-from firmware_py.signals import FAULT_IMU_TIMEOUT
+from firmware_py.signals import FAULT_ENCODER_TIMEOUT, FAULT_IMU_TIMEOUT
 
 DURATION_S = 2.6
 START_S = 1.5  # riding, accelerating towards 0.8 m/s
@@ -127,3 +127,37 @@ def test_imu_lost_then_the_rider_disables_at_standstill_is_idle() -> None:
     safe = run.t_s[np.argmax(run.state == LifeState.SAFE)]
     assert run.ctrl.safety.state == LifeState.SAFE and 8.0 <= safe <= 8.4
     _stopped_upright(run, 7.0, safe)
+
+
+def test_encoders_lost_for_good_riding_stops_and_holds_within_the_creep_bound() -> None:
+    # fig3 at 0.8 m/s, encoders gone for good at 3 s: DEGRADED on IMU + torque + model. The
+    # speed is then predicted; the friction the model learnt at 0.8 m/s makes it creep at
+    # f_v·v/m11 = 1.5·0.8/171.5 = 0.007 m/s² (docs/safety.md), so the true speed while held is
+    # bounded by the standstill threshold plus that creep over the ramp and the hold:
+    # 0.05 + 0.007·(0.8 + 1.6 + 5) ≈ 0.10 m/s. The hold is encoder_lost_hold_s (5 s), then SAFE.
+    run = run_lockstep(faults=("gap:target=encoders,start_s=3.0",), duration_s=13.0)
+    assert run.speed_m_s[np.searchsorted(run.t_s, 3.0)] > 0.7  # it was riding
+    degraded = run.t_s[np.argmax(run.state == LifeState.DEGRADED)]
+    assert 3.19 <= degraded <= 3.21
+    assert run.ctrl.safety.state == LifeState.SAFE
+    assert run.ctrl.safety.cause == FAULT_ENCODER_TIMEOUT
+    safe = run.t_s[np.argmax(run.state == LifeState.SAFE)]
+    stop_t = safe - SafetyConfig().encoder_lost_hold_s
+    assert stop_t <= 7.0  # stopped within 4 s of the loss
+    _stopped_upright(run, stop_t, safe)
+    held = (run.t_s >= stop_t) & (run.t_s < safe)
+    assert np.max(np.abs(run.speed_m_s[held])) <= 0.10
+    assert np.max(np.abs(run.torque_nm)) <= 50.0
+
+
+def test_rider_disable_while_riding_ramps_down_then_torque_off_at_standstill() -> None:
+    run = run_lockstep(duration_s=7.0, rider_disable_at_s=3.0)
+    assert run.speed_m_s[np.searchsorted(run.t_s, 3.0)] > 0.7  # riding at 0.8 m/s
+    stopping = run.t_s[np.argmax(run.state == LifeState.STOPPING)]
+    safe = run.t_s[np.argmax(run.state == LifeState.SAFE)]
+    assert 3.0 <= stopping <= 3.05 and safe > stopping + 0.8 / 0.5  # the ramp first
+    assert run.ctrl.safety.state == LifeState.SAFE and run.ctrl.safety.cause == 0
+    i = np.searchsorted(run.t_s, safe)
+    assert abs(run.speed_m_s[i]) < 0.05  # torque off only at standstill (plant truth)
+    assert np.all(run.torque_nm[run.t_s > safe] == 0.0)
+    assert np.max(np.abs(np.degrees(run.pitch_rad[:i]))) < 12.0

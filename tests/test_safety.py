@@ -317,3 +317,60 @@ def test_standstill_is_judged_on_the_filtered_speed() -> None:
         if healthy(mon, k, imu_age_s=0.3, speed_m_s=spike) == LifeState.SAFE:
             break
     assert mon.state == LifeState.SAFE and k < 3 + round(0.1 / PERIOD_S) + 5
+
+
+@pytest.mark.parametrize("lost", ["none", "rider", "imu", "encoders"])
+def test_rider_disable_is_torque_off_at_standstill_in_every_balancing_state(lost: str) -> None:
+    """RUNNING, STOPPING (rider lost before) and DEGRADED (either sensor): the disable while
+    moving ramps the command down and keeps the torque; at standstill it is SAFE."""
+    mon = running_monitor(SafetyConfig(standstill_time_constant_s=0.0, stop_decel_m_s2=0.5))
+    cmd = Commands()
+    cmd.speed_cmd_m_s = 0.8
+    ages = {"imu_age_s": 0.3} if lost == "imu" else (
+        {"encoder_age_s": 0.3} if lost == "encoders" else {})
+    healthy(mon, 2, cmd=cmd, speed_m_s=0.8)
+    if lost == "rider":
+        assert healthy(mon, 3, cmd=cmd, rider_ok=False, speed_m_s=0.8) == LifeState.STOPPING
+    else:
+        healthy(mon, 3, cmd=cmd, speed_m_s=0.8, **ages)
+    before = mon.state
+    assert before == {"none": LifeState.RUNNING, "rider": LifeState.STOPPING,
+                      "imu": LifeState.DEGRADED, "encoders": LifeState.DEGRADED}[lost]
+    speeds = []
+    for cycle in range(4, 4 + 1000):  # disabled while moving at 0.8 m/s: ramp, torque kept
+        state = healthy(mon, cycle, cmd=cmd, rider_ok=False, rider_disabled=True,
+                        speed_m_s=0.8, **ages)
+        assert mon.torque_allowed, cycle
+        speeds.append(mon.cmd_out.speed_cmd_m_s)
+    assert state == (LifeState.STOPPING if before != LifeState.DEGRADED else before)
+    assert speeds[-1] == 0.0 and all(b <= a for a, b in itertools.pairwise(speeds))
+    assert healthy(mon, 2000, rider_ok=False, rider_disabled=True, speed_m_s=0.06,
+                   **ages) == state  # 0.06 m/s is not standstill
+    assert healthy(mon, 2001, rider_ok=False, rider_disabled=True, speed_m_s=0.04,
+                   **ages) == LifeState.SAFE
+    if lost in ("none", "rider"):
+        assert mon.cause == FAULT_NONE  # an orderly stop: the rider's own decision
+    if lost == "none":
+        assert not mon.fault & FAULT_RIDER_LOST  # a disable is not a lost command
+
+
+def test_rider_disable_then_enable_before_standstill_rides_on() -> None:
+    mon = running_monitor(SafetyConfig(standstill_time_constant_s=0.0))
+    cmd = Commands()
+    cmd.speed_cmd_m_s = 0.8
+    assert healthy(mon, 2, cmd=cmd, rider_ok=False, rider_disabled=True,
+                   speed_m_s=0.8) == LifeState.STOPPING
+    assert healthy(mon, 3, cmd=cmd, speed_m_s=0.8) == LifeState.RUNNING
+    assert mon.cmd_out.speed_cmd_m_s == 0.8
+
+
+def test_encoders_lost_hold_is_encoder_lost_hold_s() -> None:
+    mon = running_monitor(SafetyConfig(standstill_time_constant_s=0.0, degraded_hold_s=30.0,
+                                       encoder_lost_hold_s=1.0))
+    healthy(mon, 2, encoder_age_s=0.3, speed_m_s=0.0)  # DEGRADED and still: held 1 cycle
+    cycle = 3
+    for _ in range(round(1.0 / PERIOD_S) - 2):
+        assert healthy(mon, cycle, encoder_age_s=0.3, speed_m_s=0.0) == LifeState.DEGRADED
+        cycle += 1
+    assert healthy(mon, cycle, encoder_age_s=0.3, speed_m_s=0.0) == LifeState.SAFE
+    assert mon.cause == FAULT_ENCODER_TIMEOUT
