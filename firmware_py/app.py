@@ -164,7 +164,7 @@ class ControllerApp:
         left, right = self.left, self.right
         return (self.imu.implausible + left.implausible + right.implausible
                 + left.rx_nonfinite + right.rx_nonfinite + left.hb_implausible
-                + right.hb_implausible)
+                + right.hb_implausible + self.predictor.agreement.total)
 
     def _now(self, mono_s: float) -> float:
         return self._virtual_s if self.sync else mono_s

@@ -47,6 +47,7 @@ def app_stats(app: ControllerApp) -> dict[str, Any]:
             **{f"{c.config.side}_{name}": int(getattr(c, name))
                for c in (app.left, app.right)
                for name in ("implausible", "rx_nonfinite", "hb_implausible")},
+            **app.predictor.agreement.counts(),
         },
         "rx_errors": int(app.rx_errors),
         "rider_rejections": app.rider.rejections(),

@@ -31,6 +31,9 @@ are present::
   force is rotated by the pitch change over them, so the step sees a present sample
   (docs/safety.md, "Late samples"). The disturbance is not learnt from a carried sample.
 
+Before any of this, the wheels and the IMU are checked against each other
+(firmware_py/agreement.py): a measurement that disagrees is treated as missing this cycle.
+
 Real-time safe after construction: ``fill``/``learn`` allocate nothing.
 """
 
@@ -38,6 +41,13 @@ from __future__ import annotations
 
 import math
 
+from firmware_py.agreement import (
+    DROP_IMU,
+    DROP_LEFT,
+    DROP_RIGHT,
+    AgreementCheck,
+    max_axle_accel_m_s2,
+)
 from firmware_py.control.config import ControlConfig
 from firmware_py.signals import Measurements
 
@@ -113,6 +123,10 @@ class SamplePredictor:
         self._hist_i = 0  # the slot of the next cycle
         self._hist_n = 0  # cycles held so far (≤ history_cycles)
         self.a43, self.b4, self.a23, self.b2 = nominal_model(config)
+        self.agreement = AgreementCheck(
+            config.wheel_radius_m, config.track_width_m,
+            max_axle_accel_m_s2(self.a23, self.b2, 2.0 * config.torque_limit_nm,
+                                config.fall_limit_rad))
         self.radius_m = config.wheel_radius_m
         self.gain = wheel_rate_kalman_gain(self.a43, self.a23, self.radius_m, period_s)
         self.disturbance_time_constant_s = disturbance_time_constant_s
@@ -139,6 +153,10 @@ class SamplePredictor:
         self.carried = False  # this cycle's IMU sample was late and carried forward
         self.carried_samples = 0
         self._hist_n = 0
+        self._clock_s = 0.0  # sum of the cycles' dt (the agreement check's time)
+        self._imu_used = False  # this cycle's measurements after the agreement check
+        self._enc_used = False
+        self.agreement.reset()
 
     def start(self, pitch_rad: float, pitch_rate_rad_s: float, speed_m_s: float) -> None:
         """Take the estimator's state as the starting point (at release)."""
@@ -160,6 +178,15 @@ class SamplePredictor:
         is carried forward (module docstring). Returns True when anything was synthesized (the
         cycle runs on a prediction).
         """
+        self._clock_s += dt_s
+        drop = self.agreement.check(m, imu_new, left_new, right_new, self.pitch_rad,
+                                    self._clock_s)
+        if drop:
+            imu_new = imu_new and not drop & DROP_IMU
+            left_new = left_new and not drop & DROP_LEFT
+            right_new = right_new and not drop & DROP_RIGHT
+        self._imu_used = imu_new
+        self._enc_used = left_new and right_new
         self.carried = False
         if imu_new and imu_sample_age_s >= 0.5 * self.period_s:
             self._carry_forward(m, imu_sample_age_s)
@@ -282,7 +309,10 @@ class SamplePredictor:
               speed_m_s: float, imu_real: bool, enc_real: bool, dt_s: float) -> None:
         """After the step: with the IMU real, the step's estimate is the new state (and, with
         both sensors real two cycles running, the model's one-step residual updates the
-        disturbance, low-pass); without it the filter keeps its own state."""
+        disturbance, low-pass); without it the filter keeps its own state. A measurement the
+        agreement check dropped this cycle counts as not real."""
+        imu_real = imu_real and self._imu_used
+        enc_real = enc_real and self._enc_used
         size = self.history_cycles
         i = self._hist_i
         self._hist_pitch[i] = pitch_rad
