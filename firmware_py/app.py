@@ -54,7 +54,6 @@ from firmware_py.signals import (
     FAULT_NONFINITE_INPUT,
     FAULT_NONFINITE_OUTPUT,
     FAULT_PREDICTED,
-    FAULT_RIDER_WARNING,
     FAULT_RX_ERROR,
     FAULT_TIMING,
     Commands,
@@ -278,8 +277,7 @@ class ControllerApp:
             status |= FAULT_RX_ERROR
         if safety.torque_allowed:
             if self.tiltback.update(self.step.torque_pitch_nm, self.step.speed_m_s, dt):
-                self.tiltback.apply(safety.cmd_out)
-                status |= FAULT_RIDER_WARNING  # tilt-back: the rider is slowed, and told
+                self.tiltback.apply(safety.cmd_out)  # CTRL_STATUS.TILTBACK tells the rider
             predictor = self.predictor
             imu_lost = imu_age > self.config.safety.imu_ride_through_s
             if predictor.fill(self.meas, imu_new, left_new, right_new, dt, imu_lost,
@@ -353,6 +351,7 @@ class ControllerApp:
         msg = self._status.encode(
             int(self.safety.state), self.safety.fault | self.out.fault | self.status_bits, cycle,
             min(self.loop.stats.overruns, 255), self.step.pitch_rad, self.step.speed_m_s,
+            self.tiltback.active,
         )
         try:
             self.bus.send(msg)

@@ -161,6 +161,12 @@ def test_status_values_match_firmware_signals() -> None:
             if n.startswith("FAULT_")}
     assert faults == ours
     assert st_msg.get_signal_by_name("FAULT_CODE").length == 16
+    # Tilt-back has its own status bit (FAULT_CODE is full): bit 11, OVERRUN_CNT 7 bits.
+    tilt = st_msg.get_signal_by_name("TILTBACK")
+    assert (tilt.start, tilt.length) == (11, 1)
+    assert _choices("CTRL_STATUS", "TILTBACK") == {0: "OFF", 1: "ACTIVE"}
+    assert st_msg.get_signal_by_name("OVERRUN_CNT").length == 7
+    assert sum(s.length for s in st_msg.signals) == 64
 
 
 def test_imu_layout_as_specified() -> None:

@@ -135,7 +135,8 @@ def test_status_frame() -> None:
     m = tx.encode(5, FAULT_RIDER_LOST | FAULT_FALL, 4096 + 7, 300, 0.1234, -1.5)
     d = _as_dict(db.decode(bytes(m.data), decode_choices=False))
     assert d["STATE"] == 5 and d["FAULT_CODE"] == FAULT_RIDER_LOST | FAULT_FALL
-    assert d["CYCLE_CNT"] == 7 and d["OVERRUN_CNT"] == 255
+    assert d["CYCLE_CNT"] == 7 and d["OVERRUN_CNT"] == 127  # saturated (7 bits)
+    assert d["TILTBACK"] == 0
     assert d["EST_PITCH"] == pytest.approx(0.123) and d["EST_SPEED"] == pytest.approx(-1.5)
     m = tx.encode(2, 0, 1, 0, math.nan, 1e9)
     d = _as_dict(db.decode(bytes(m.data), decode_choices=False))

@@ -55,12 +55,33 @@ def test_the_cap_never_goes_negative_and_bad_config_names_the_field() -> None:
         TiltBackConfig(torque_fraction=1.5)
 
 
-def test_a_3_m_s_command_on_fig3_does_not_saturate_the_torque() -> None:
+def test_a_3_m_s_command_on_fig3_does_not_saturate_the_torque(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Bus level, lockstep; every CTRL_STATUS frame decoded by cantools: the tilt-back is said
+    on its own bit (TILTBACK), not as RIDER_WARNING (that one means DEGRADED)."""
     import numpy as np
     from lockstep_rig import run_lockstep
 
+    from etwrv_can.dbc import load_database
+    from firmware_py.signals import FAULT_RIDER_WARNING
+    from firmware_py.status_tx import StatusTx
+
+    db = load_database().get_message_by_name("CTRL_STATUS")
+    frames: list[dict[str, float]] = []
+    encode = StatusTx.encode
+
+    def recorded(self: StatusTx, *args: object, **kw: object) -> object:
+        msg = encode(self, *args, **kw)  # type: ignore[arg-type]
+        frames.append(db.decode(bytes(msg.data), decode_choices=False))  # type: ignore[arg-type]
+        return msg
+
+    monkeypatch.setattr(StatusTx, "encode", recorded)
     run = run_lockstep(duration_s=12.0, speed_high_m_s=3.0)  # bus level, lockstep
     saturated = np.abs(run.torque_nm).max(axis=1) >= 49.9
     assert run.states_seen() == {"RUNNING"}
     assert saturated.sum() <= 3 and run.max_abs_pitch_deg < 12.0
     assert run.speed_m_s.max() > 2.5  # it did ride fast
+    assert run.ctrl.tiltback.activations >= 1
+    tilted = [f for f in frames if f["TILTBACK"] == 1]
+    assert tilted, "the tilt-back acted but no CTRL_STATUS said so"
+    assert all(int(f["FAULT_CODE"]) & FAULT_RIDER_WARNING == 0 for f in frames)
