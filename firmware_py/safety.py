@@ -6,8 +6,9 @@ less than its fault-tolerant interval is ridden through (the cycle runs on a pre
 firmware_py/predictor.py) and changes no state. Beyond it, or with IMU errors beyond the
 budget, the state is ``DEGRADED``: keep balancing on what is left, ramp to standstill, warn the
 rider (FAULT_RIDER_WARNING), hold upright at standstill until the rider disables or
-``degraded_hold_s`` passed (``encoder_lost_hold_s`` with the encoders lost: the speed is then
-predicted and creeps, docs/safety.md), then SAFE. The rider's disable (a valid RIDER_CMD with
+``degraded_hold_s`` passed (shorter with the encoders lost, :attr:`SafetyMonitor.hold_s`: the
+speed is then predicted and creeps in proportion to the speed of the loss, docs/safety.md),
+then SAFE. The rider's disable (a valid RIDER_CMD with
 ENABLE = 0) in any balancing state: ramp the speed command to 0 (RUNNING → STOPPING), and at
 standstill (the low-passed speed estimate below ``standstill_speed_m_s`` with the command at
 0) SAFE without a fault bit; never while moving. Torque off only when balancing is impossible
@@ -86,10 +87,13 @@ class SafetyConfig:
     standstill_time_constant_s: float = 0.25
     # DEGRADED: at standstill hold upright this long, or until the rider disables (RIDER_CMD
     # ENABLE = 0), then SAFE (torque 0, IDLE). With the encoders lost the speed is predicted
-    # and creeps by the friction the model learnt at speed, ≤ 0.012 m/s² from 0.8 m/s
-    # (docs/safety.md): 5 s keep the creep ≤ 0.06 m/s.
+    # and creeps by the friction the model learnt at the speed of the loss v_loss:
+    # f_v·v_loss/m11, ≤ 0.0146 1/s·v_loss at Table I's friction b = 0.05 (docs/safety.md); the
+    # hold is then cut to encoder_creep_m_s / (encoder_creep_per_speed_1_s·|v_loss|) (5.1 s
+    # from 0.8 m/s; lost at standstill: no creep, degraded_hold_s).
     degraded_hold_s: float = 30.0
-    encoder_lost_hold_s: float = 5.0
+    encoder_creep_m_s: float = 0.06
+    encoder_creep_per_speed_1_s: float = 0.0146
     arming_timeout_s: float = 5.0
 
     def __post_init__(self) -> None:
@@ -104,7 +108,8 @@ class SafetyConfig:
             ("standstill_speed_m_s", 0.0 < self.standstill_speed_m_s < 10.0),
             ("standstill_time_constant_s", 0.0 <= self.standstill_time_constant_s < 10.0),
             ("degraded_hold_s", 0.0 <= self.degraded_hold_s < 3600.0),
-            ("encoder_lost_hold_s", 0.0 <= self.encoder_lost_hold_s < 3600.0),
+            ("encoder_creep_m_s", 0.0 < self.encoder_creep_m_s < 10.0),
+            ("encoder_creep_per_speed_1_s", 0.0 <= self.encoder_creep_per_speed_1_s < 10.0),
             ("arming_timeout_s", 0.0 < self.arming_timeout_s < 600.0),
         )
         for name, ok in checks:
@@ -146,6 +151,8 @@ class SafetyMonitor:
         self.cmd_out = Commands()
         self.imu_error_level = 0.0
         self.standstill_s = 0.0  # DEGRADED: time held at standstill so far
+        self.hold_s = config.degraded_hold_s  # DEGRADED: the hold in effect (see the config)
+        self._encoder_hold_set = False
         self.speed_lp_m_s = 0.0  # the speed estimate, low-passed (standstill detection)
         self._speed_alpha = self.period_s / (config.standstill_time_constant_s + self.period_s)
         self._imu_errors_seen = 0
@@ -203,6 +210,18 @@ class SafetyMonitor:
             self.cause = bits
             self.cycle_entered = cycle
             self.standstill_s = 0.0
+        if bits & FAULT_ENCODER_TIMEOUT and self.state == LifeState.DEGRADED:
+            self._encoder_hold(abs(self.speed_lp_m_s))
+
+    def _encoder_hold(self, speed_at_loss_m_s: float) -> None:
+        """Cut the hold to the time the predicted speed's creep stays within its bound."""
+        c = self.config
+        if self._encoder_hold_set:
+            return
+        self._encoder_hold_set = True  # once, at the loss
+        creep = c.encoder_creep_per_speed_1_s * speed_at_loss_m_s
+        if creep * c.degraded_hold_s > c.encoder_creep_m_s:
+            self.hold_s = c.encoder_creep_m_s / creep
 
     def request_stop(self, cycle: int) -> None:
         """An orderly stop (SIGTERM/SIGINT, end of run): SAFE without a fault bit."""
@@ -308,11 +327,7 @@ class SafetyMonitor:
             self.standstill_s = 0.0
             return
         self.standstill_s += self.period_s
-        config = self.config
-        hold = config.degraded_hold_s
-        if self.fault & FAULT_ENCODER_TIMEOUT and config.encoder_lost_hold_s < hold:
-            hold = config.encoder_lost_hold_s
-        if rider_disabled or self.standstill_s >= hold:
+        if rider_disabled or self.standstill_s >= self.hold_s:
             self.trip(FAULT_NONE, cycle)  # SAFE at standstill; the cause stays the sensor's
 
     def _rider(self, cycle: int, rider_ok: bool, cmd: Commands, rider_disabled: bool) -> None:

@@ -134,7 +134,7 @@ def test_encoders_lost_for_good_riding_stops_and_holds_within_the_creep_bound() 
     # speed is then predicted; the friction the model learnt at 0.8 m/s makes it creep at
     # f_v·v/m11 = 1.5·0.8/171.5 = 0.007 m/s² (docs/safety.md), so the true speed while held is
     # bounded by the standstill threshold plus that creep over the ramp and the hold:
-    # 0.05 + 0.007·(0.8 + 1.6 + 5) ≈ 0.10 m/s. The hold is encoder_lost_hold_s (5 s), then SAFE.
+    # 0.05 + 0.007·(0.8 + 1.6 + 5) ≈ 0.10 m/s. The hold is cut to 5.1 s at 0.8 m/s, then SAFE.
     run = run_lockstep(faults=("gap:target=encoders,start_s=3.0",), duration_s=13.0)
     assert run.speed_m_s[np.searchsorted(run.t_s, 3.0)] > 0.7  # it was riding
     degraded = run.t_s[np.argmax(run.state == LifeState.DEGRADED)]
@@ -142,7 +142,8 @@ def test_encoders_lost_for_good_riding_stops_and_holds_within_the_creep_bound() 
     assert run.ctrl.safety.state == LifeState.SAFE
     assert run.ctrl.safety.cause == FAULT_ENCODER_TIMEOUT
     safe = run.t_s[np.argmax(run.state == LifeState.SAFE)]
-    stop_t = safe - SafetyConfig().encoder_lost_hold_s
+    assert 5.0 <= run.ctrl.safety.hold_s <= 5.5  # 0.06 m/s / (0.0146 1/s · 0.8 m/s)
+    stop_t = safe - run.ctrl.safety.hold_s
     assert stop_t <= 7.0  # stopped within 4 s of the loss
     _stopped_upright(run, stop_t, safe)
     held = (run.t_s >= stop_t) & (run.t_s < safe)

@@ -364,13 +364,19 @@ def test_rider_disable_then_enable_before_standstill_rides_on() -> None:
     assert mon.cmd_out.speed_cmd_m_s == 0.8
 
 
-def test_encoders_lost_hold_is_encoder_lost_hold_s() -> None:
-    mon = running_monitor(SafetyConfig(standstill_time_constant_s=0.0, degraded_hold_s=30.0,
-                                       encoder_lost_hold_s=1.0))
-    healthy(mon, 2, encoder_age_s=0.3, speed_m_s=0.0)  # DEGRADED and still: held 1 cycle
-    cycle = 3
-    for _ in range(round(1.0 / PERIOD_S) - 2):
-        assert healthy(mon, cycle, encoder_age_s=0.3, speed_m_s=0.0) == LifeState.DEGRADED
+@pytest.mark.parametrize(("speed_at_loss_m_s", "hold_s"), [
+    (0.8, 0.06 / (0.0146 * 0.8)),  # 5.1 s: the creep of the predicted speed stays ≤ 0.06 m/s
+    (0.0, 30.0),  # lost at standstill: nothing learnt at speed, no creep: degraded_hold_s
+])
+def test_encoders_lost_hold_follows_the_speed_at_the_loss(speed_at_loss_m_s: float,
+                                                         hold_s: float) -> None:
+    mon = running_monitor(SafetyConfig(standstill_time_constant_s=0.0))
+    healthy(mon, 2, speed_m_s=speed_at_loss_m_s)
+    healthy(mon, 3, encoder_age_s=0.3, speed_m_s=speed_at_loss_m_s)
+    assert mon.state == LifeState.DEGRADED and mon.hold_s == pytest.approx(hold_s)
+    cycle = 4  # the command is 0 already: standstill from the loss on
+    while healthy(mon, cycle, encoder_age_s=0.3, speed_m_s=0.0) == LifeState.DEGRADED:
         cycle += 1
-    assert healthy(mon, cycle, encoder_age_s=0.3, speed_m_s=0.0) == LifeState.SAFE
-    assert mon.cause == FAULT_ENCODER_TIMEOUT
+    assert mon.state == LifeState.SAFE and mon.cause == FAULT_ENCODER_TIMEOUT
+    held = (cycle - 3 + 1) * PERIOD_S
+    assert held == pytest.approx(hold_s, abs=2 * PERIOD_S)
