@@ -49,12 +49,12 @@ from firmware_py.predictor import SamplePredictor
 from firmware_py.safety import SafetyMonitor, saturate_torque_nm
 from firmware_py.signals import (
     FAULT_FALL,
+    FAULT_IMPLAUSIBLE,
     FAULT_INTERNAL,
     FAULT_NONE,
     FAULT_NONFINITE_INPUT,
     FAULT_NONFINITE_OUTPUT,
     FAULT_PREDICTED,
-    FAULT_RIDER_WARNING,
     TorqueOutput,
 )
 from firmware_py.tiltback import TiltBack
@@ -98,6 +98,7 @@ class ControllerApp:
                                  2.0 * self.torque_limit_nm)
         self._last_cycle_mono_s = math.nan
         self.predicted_cycles = 0
+        self._agreement_seen = 0
         self.last_sample_cycle = -1
         self._virtual_s = 0.0
         # Lockstep: SIM_SYNC markers (one cycle per marker once the first one is heard).
@@ -131,7 +132,7 @@ class ControllerApp:
 
     def implausible_total(self) -> int:
         """Measurements dropped by a plausibility check, all sources (real-time safe)."""
-        return self.hw.implausible_total()
+        return self.hw.implausible_total() + self.predictor.agreement.total
 
     def _now(self, mono_s: float) -> float:
         return self._virtual_s if self.sync else mono_s
@@ -218,14 +219,18 @@ class ControllerApp:
         out = self.out
         law_torques = False
         status = hw.diag_bits
+        agreement = self.predictor.agreement.total  # the wheel/IMU check drops samples too
+        if agreement != self._agreement_seen:
+            self._agreement_seen = agreement
+            status |= FAULT_IMPLAUSIBLE
         if safety.torque_allowed:
             if self.tiltback.update(self.step.torque_pitch_nm, self.step.speed_m_s, dt):
-                self.tiltback.apply(safety.cmd_out)
-                status |= FAULT_RIDER_WARNING  # tilt-back: the rider is slowed, and told
+                self.tiltback.apply(safety.cmd_out)  # CTRL_STATUS.TILTBACK tells the rider
             predictor = self.predictor
             imu_lost = imu_age > self.config.safety.imu_ride_through_s
             left_new, right_new = hw.left_new, hw.right_new
-            if predictor.fill(self.meas, imu_new, left_new, right_new, dt, imu_lost):
+            if predictor.fill(self.meas, imu_new, left_new, right_new, dt, imu_lost,
+                              hw.imu.sample_age_s):
                 self.predicted_cycles += 1
                 status |= FAULT_PREDICTED
             self.step.update(self.meas, safety.cmd_out, dt, out, imu_new)
@@ -295,6 +300,7 @@ class ControllerApp:
         self.hw.write_status(
             int(self.safety.state), self.safety.fault | self.out.fault | self.status_bits, cycle,
             min(self.loop.stats.overruns, 255), self.step.pitch_rad, self.step.speed_m_s,
+            self.tiltback.active,
         )
 
     def _record(self, mono_s: float, cycle: int) -> None:

@@ -56,7 +56,8 @@ class ControllerHardware:
         self.right = OdriveClient(codec, OdriveClientConfig(
             node_id=config.right_node, side="right", direction=config.right_direction,
             velocity_limit_turns_s=config.vel_limit_turns_s), self.meas, send)
-        self.imu = ImuReader(codec, self.meas)
+        self.imu = ImuReader(codec, self.meas, sample_period_s=1.0 / config.rate_hz,
+                             max_age_s=config.safety.imu_ride_through_s)  # sample-triggered
         self.rider = RiderReader(codec, self.rider_cmd)
         self._status = StatusTx(codec)
         self.rx_errors = 0  # exceptions from io.recv (counted; the loop goes on)
@@ -149,7 +150,7 @@ class ControllerHardware:
         if lost:
             self.imu_age_s = self.enc_age_s = math.inf
         else:
-            self.imu_age_s = now_s - self._imu_time_s
+            self.imu_age_s = now_s - self._imu_time_s + imu.sample_age_s  # a late sample's age
             self.enc_age_s = now_s - min(self._enc_time_l_s, self._enc_time_r_s)
         left.poll(now_s)
         right.poll(now_s)
@@ -179,9 +180,10 @@ class ControllerHardware:
         self.right.set_torque(right_nm)
 
     def write_status(self, state: int, fault_bits: int, cycle: int, overruns: int,
-                     pitch_rad: float, speed_m_s: float) -> None:
+                     pitch_rad: float, speed_m_s: float, tiltback: bool) -> None:
         """Send CTRL_STATUS; never raises (a refused send is counted in ``tx_errors``)."""
-        msg = self._status.encode(state, fault_bits, cycle, overruns, pitch_rad, speed_m_s)
+        msg = self._status.encode(state, fault_bits, cycle, overruns, pitch_rad, speed_m_s,
+                                  tiltback)
         try:
             self.io.send(msg)
         except can.CanError:
