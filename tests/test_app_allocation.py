@@ -137,8 +137,14 @@ def test_whole_controller_cycle_allocates_nothing_of_ours() -> None:
     assert app.safety.state == LifeState.RUNNING and app.safety.fault == 0
     assert app.left.state == app.right.state == ClientState.RUNNING
     assert io.sent >= 2 * calls[0] + calls[0] // 5
-    assert app.imu.errors_total == 0 and app.implausible_total() <= 2
-    assert app.predicted_cycles <= 2  # the switch from the rig to the replay
+    # The switch from the rig to the replay is a jump the wheel/IMU agreement check rejects (5
+    # samples, measured) and the predictor rides through; after it, nothing more is rejected.
+    assert app.imu.errors_total == 0 and app.implausible_total() <= 6
+    assert app.predicted_cycles <= 6
+    seen = (app.implausible_total(), app.predicted_cycles)
+    for _ in range(2 * PERIOD):
+        one()
+    assert (app.implausible_total(), app.predicted_cycles) == seen
 
 
 def test_the_driver_sees_an_allocation_of_ours_per_cycle() -> None:

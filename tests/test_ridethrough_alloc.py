@@ -1,6 +1,6 @@
 """The ride-through's per-cycle work allocates nothing of ours: the predictor (prediction, a late
 sample carried forward, the wheel/IMU agreement check) and the IMU reader's age, measured with
-etwrv.bench_alloc.net_blocks as tests/test_allocation.py does for the control step."""
+etwrv.bench.alloc.net_blocks as tests/test_allocation.py does for the control step."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import math
 import can
 import pytest
 
-from etwrv.bench_alloc import net_blocks
+from etwrv.bench.alloc import net_blocks
 from etwrv_can.codec import Codec
 from firmware_py.control.config import ControlConfig
 from firmware_py.imu_reader import ImuReader

@@ -1,12 +1,12 @@
 """Run one faulted scenario: both processes on a bus of their own, the faults, the bus log.
 
-:func:`run_faulted` is ``etwrv.runners.twoprocess.run_two_process`` for a run that may end
-badly: the emulator gets the emulator-side faults (``--faults faults.json``), a :class:`ProcessFaults`
+:func:`run_faulted` is ``etwrv.runners.twoprocess.run_two_process`` for a run that may end badly:
+the emulator gets the emulator-side faults (``--faults faults.json``), a :class:`ProcessFaults`
 thread plays stall/hog/kill on the scenario's clock, and a controller that exits early (killed,
-crashed) does not abort the run: the emulator plays the scenario to its end, so the plant shows
-what a dead controller does to the vehicle. Writes the run folder (commands.txt, bus.log,
-controller_* and emulator_* files, faults.log, process_faults.json) and returns what the
-analysis needs besides it (exit codes, wall time, clock offset of the bus log).
+crashed) does not abort the run: the emulator plays the scenario to its end, so the plant shows what
+a dead controller does to the vehicle. Writes the run folder (commands.txt, bus.log, controller_*
+and emulator_* files, faults.log, process_faults.json) and returns what the analysis needs besides
+it (exit codes, wall time, clock offset of the bus log).
 
 :func:`run_case` is one campaign case: the case's scenario, the run, the analysis, and in real
 time up to ``retries`` repeats of a case that was invalid (something tripped before the onset).
