@@ -2,12 +2,14 @@
 
 The emulator calls, per sample k (scenario time ``t_s`` after the release, None on the stand):
 
-* :meth:`FaultInjector.begin_sample` before publishing: windows open and close here (each
+* :meth:`FaultInjector.begin_sample` before publishing: windows open and close here (a
+  ``drive_error`` or ``drive_dead`` with ``stand = 1`` opens on the stand, before the
+  release; each
   opening and closing is logged in :attr:`events` with t_s, k and the monotonic time), per-sample
   draws are made (jitter hold, loss per sample) and the plant-side kinds act through the
   ``plant`` adapter (``drive_error``, ``drive_dead``, ``push``, ``load``);
 * :meth:`on_send` for every frame it sends while :attr:`intercepting`: dropped (gap, loss,
-  drive_dead, rider stop), changed (corrupt, nan, spike, freeze, rider freeze/corrupt), sent
+  drive_dead, rider stop), changed (corrupt, nan, spike, freeze, rider freeze/corrupt/disable), sent
   twice (duplicate) or held back (delay, jitter, reorder, skew);
 * :meth:`end_sample` after the sample's own frames: held frames due in this sample, rogue
   frames (flood, spoof, malformed); then the emulator sends SIM_SYNC (lockstep).
@@ -157,14 +159,15 @@ class FaultInjector:
         """Open and close windows for sample k at scenario time t_s (None: on the stand)."""
         self.k, self.t_s, self.mono_s = k, t_s, mono_s
         for a in self.faults:
-            if a.done or t_s is None:
-                continue
             spec = a.spec
-            if not a.on and t_s >= spec.start_s - 1e-9:
+            on_stand = spec.kind in ("drive_error", "drive_dead") and bool(spec.param("stand"))
+            if a.done or (t_s is None and not on_stand):
+                continue
+            if not a.on and (on_stand or (t_s is not None and t_s >= spec.start_s - 1e-9)):
                 a.on = True
                 self._log(a, "start")
                 self._open(a)
-            if a.on and t_s >= spec.end_s - 1e-9:
+            if a.on and t_s is not None and t_s >= spec.end_s - 1e-9:
                 a.on, a.done = False, True
                 self._close(a)
                 self._log(a, "end")
@@ -240,6 +243,8 @@ class FaultInjector:
                     data = bytearray(out.data)
                     data[0] ^= 0x01  # one bit: the CRC over bytes 0..6 no longer matches
                     out = _copy(out, data)
+            elif kind == "rider" and mode == "disable":  # a valid frame with ENABLE = 0
+                out = self._with_signal(out, "ENABLE", 0.0)
             elif kind in ("nan", "spike"):
                 value = float(a.spec.param("value"))
                 changed = self._with_signal(out, str(a.spec.param("signal")), value)

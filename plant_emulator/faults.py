@@ -29,13 +29,15 @@ malformed       m datagrams a decoder does not expect             frames      bu
 spoof           m heartbeats with Axis_Error from nobody's node   frames      heartbeat_*
 drive_error     the axis reports Axis_Error and goes IDLE         —           axis_*
 drive_dead      the axis goes silent and IDLE                     ms (=dur.)  axis_*
+                (both: ``stand = 1`` acts from the first sample on the stand, before the
+                release; a dead axis then never confirms closed loop: bring-up fails)
 flood           a rogue node sends ``id`` at m frames/s           frames/s    bus
-rider           the rider command stops / freezes / goes corrupt  ms (=dur.)  rider
+rider           the rider command stops / freezes / corrupt / 0   ms (=dur.)  rider
 push            a pitch moment on the chassis                     N.m         vehicle
 load            mass added to the chassis                         kg          vehicle
 stall           SIGSTOP/SIGCONT of the controller                 ms (=dur.)  controller
 hog             CPU load on every core                            s (=dur.)   host
-kill            SIGKILL of a process                              —           controller, emulator
+kill            SIGKILL (or ``signal`` TERM/INT) of a process     —           controller, emulator
 ==============  ================================================  ==========  ==============
 """
 
@@ -84,22 +86,24 @@ KINDS: Mapping[str, KindInfo] = {
     "malformed": KindInfo(("bus",), "frames", "optional", {"mode": (str, "dlc_mismatch")}),
     "spoof": KindInfo(("heartbeat_left", "heartbeat_right"), "frames", "optional",
                       {"axis_error": (int, 0x40), "axis_state": (int, 8)}),
-    "drive_error": KindInfo(AXIS_TARGETS, "", "none", {"axis_error": (int, 0x40)}),
-    "drive_dead": KindInfo(AXIS_TARGETS, "ms", "duration", _NO),
+    "drive_error": KindInfo(AXIS_TARGETS, "", "none", {"axis_error": (int, 0x40),
+                                                       "stand": (int, 0)}),
+    "drive_dead": KindInfo(AXIS_TARGETS, "ms", "duration", {"stand": (int, 0)}),
     "flood": KindInfo(("bus",), "frames/s", "required", {"id": (int, 0)}),
     "rider": KindInfo(("rider",), "ms", "duration", {"mode": (str, "stop")}),
     "push": KindInfo(("vehicle",), "N.m", "required", _NO, permanent_ok=False),
     "load": KindInfo(("vehicle",), "kg", "required", _NO),
     "stall": KindInfo(("controller",), "ms", "duration", _NO, permanent_ok=False),
     "hog": KindInfo(("host",), "s", "duration", {"workers": (int, 0)}, permanent_ok=False),
-    "kill": KindInfo(("controller", "emulator"), "", "none", _NO),
+    "kill": KindInfo(("controller", "emulator"), "", "none", {"signal": (str, "KILL")}),
 }
 _CHOICES: Mapping[tuple[str, str], tuple[str, ...]] = {
     ("loss", "per"): ("frame", "sample"),
     ("corrupt", "mode"): ("crc", "dlc"),
     ("nan", "value"): ("nan", "inf", "-inf"),
     ("malformed", "mode"): ("dlc_mismatch", "garbage"),
-    ("rider", "mode"): ("stop", "freeze", "corrupt"),
+    ("rider", "mode"): ("stop", "freeze", "corrupt", "disable"),
+    ("kill", "signal"): ("KILL", "TERM", "INT"),
 }
 _CRC_TARGETS = ("imu", "rider")
 _COMMON = ("kind", "target", "start_s", "duration_s", "magnitude", "unit", "seed")

@@ -30,6 +30,7 @@ after_s = 1.0
 kind = "none"
 expect = "none"
 riding = false
+after_s = 1.5            # covers the gap case's window (the baseline of its pitch margin)
 
 [[case]]
 kind = "gap"
@@ -166,6 +167,8 @@ def _torque_off_result(states: list[tuple[str, float]]) -> dict[str, object]:
         "observed_state": states[1][0] if len(states) > 1 else states[0][0],
         "reaction_ms": None, "final_state": states[-1][0], "final_speed_m_s": 0.0,
         "drives_idle_at_s": [3.348, 3.01], "torque_cut_at_s": None,
+        "first_bit_t_s": {"heartbeat_lost": 3.348}, "last_fault_start_s": 3.01,
+        "flood_frames_sent": 0,
     }
 
 
@@ -180,5 +183,7 @@ def test_torque_off_is_judged_on_the_cut_not_the_first_state_change() -> None:
     assert verdict(case, ok, True, 3.01) == []
     late = _torque_off_result([("RUNNING", 0.0), ("DEGRADED", 3.208), ("FAULT", 3.45)])
     assert any("> bound 352 ms" in reason for reason in verdict(case, late, True, 3.01))
+    unfelt = {**ok, "first_bit_t_s": {}}  # FAULT without the row's bit: not this row's reaction
+    assert any("heartbeat_lost" in reason for reason in verdict(case, unfelt, True, 3.01))
     never = _torque_off_result([("RUNNING", 0.0), ("DEGRADED", 3.208)])
     assert any("no SAFE/FAULT" in reason for reason in verdict(case, never, False, 3.01))

@@ -333,6 +333,31 @@ def test_rider(mode: str) -> None:
     assert crc_ok(after)
 
 
+def test_rider_disable_sends_valid_frames_with_enable_0() -> None:
+    sent, _, _ = run(["rider:target=rider,start_s=0.1,duration_s=0.1,mode=disable"])
+    window = [m for s in sent[50:100] for m in s if m.arbitration_id == RIDER_CMD_ID]
+    decoded = [DB.decode_message(RIDER_CMD_ID, bytes(m.data)) for m in window]
+    assert len(window) == 5 and all(crc_ok(m) for m in window)
+    assert [d["ENABLE"] for d in decoded] == [0] * 5
+    assert [d["ALIVE_CNT"] for d in decoded] == [5, 6, 7, 8, 9]  # the counter goes on
+    assert all(d["SPEED_CMD"] == pytest.approx(0.8) for d in decoded)
+    after = next(m for m in sent[100] if m.arbitration_id == RIDER_CMD_ID)
+    assert DB.decode_message(RIDER_CMD_ID, bytes(after.data))["ENABLE"] == 1
+
+
+def test_a_stand_fault_opens_before_the_release() -> None:
+    plant = _Plant()
+    faults = [parse_fault_option("drive_dead:target=axis_right,stand=1"),
+              parse_fault_option("drive_error:target=axis_left,start_s=0")]
+    inj = FaultInjector(faults, DT_S, (0, 1), lambda m: None, plant, lockstep=True)
+    inj.begin_sample(0, None, 0.0)  # on the stand: only the stand fault
+    assert plant.calls == [("dead", (1, True))]
+    assert [(e["event"], e["t_s"], e["sample"]) for e in inj.events] == [("start", None, 0)]
+    inj.begin_sample(1, None, 0.0)
+    inj.begin_sample(2, 0.0, 0.0)  # released
+    assert plant.calls == [("dead", (1, True)), ("fail", (0, 0x40))]
+
+
 def test_realtime_holds_by_monotonic_time() -> None:
     plant = _Plant()
     out: list[can.Message] = []

@@ -89,3 +89,21 @@ def test_never_signals_pid_zero() -> None:
     faults.join(timeout=5)
     assert faults.events[0]["event"] == "no such process"
     faults.stop()
+
+
+def test_kill_with_term_is_an_orderly_stop_request() -> None:
+    """``signal = "TERM"``: the process gets SIGTERM (its handler runs), not SIGKILL."""
+    handler = ("import signal, sys, time\n"
+               "signal.signal(signal.SIGTERM, lambda *a: sys.exit(7))\n"
+               "print('ready', flush=True)\n"
+               "for _ in range(600):\n    time.sleep(0.05)\n")
+    proc = subprocess.Popen([sys.executable, "-c", handler], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+    clock = _Clock()
+    clock.t = 1.0
+    faults = ProcessFaults([parse_fault_option("kill:target=controller,start_s=0.5,signal=TERM")],
+                           {"controller": proc.pid}, clock)
+    faults.start()
+    assert proc.wait(timeout=10) == 7  # its own exit code: the handler ran
+    faults.stop()
+    assert [(e["event"], e["kind"]) for e in faults.events] == [("start", "kill")]

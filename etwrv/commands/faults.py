@@ -39,8 +39,9 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--quick", action="store_true", help="only the cases marked quick")
     p.add_argument("--case", action="append", default=[], metavar="NAME",
                    help="only these cases (repeatable; a prefix selects several)")
-    p.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1,
-                   help="cases run in parallel (the number of cores)")
+    p.add_argument("--jobs", type=positive_int, default=None,
+                   help="cases run in parallel (default: the number of cores; 1 on a bus named "
+                        "by CAN_INTERFACE or can.conf, which every case shares)")
     p.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="submit the cases to a Dask scheduler (pip install 'etwrv[cluster]')")
     p.add_argument("--retries", type=int_range(0, 10), default=2,
@@ -69,13 +70,14 @@ def select(cases: Iterable[Case], quick: bool, names: list[str]) -> list[Case]:
 
 
 def _run_one(case: Case, mode: str, out: str, retries: int,
-             reanalyse: bool = False, resume: bool = False) -> dict[str, Any]:
+             reanalyse: bool = False, resume: bool = False,
+             bus_config: dict[str, Any] | None = None) -> dict[str, Any]:
     """A worker's job (module-level: picklable for process pools and Dask). A case that could
     not be run or analysed is a failed result with the error, not the end of the campaign."""
     from etwrv.faults.runner import run_case
 
     try:
-        return run_case(case, mode, Path(out), retries, reanalyse, resume)
+        return run_case(case, mode, Path(out), retries, reanalyse, resume, bus_config)
     except Exception as exc:  # reported per case; the campaign exits 1 (main)
         return {
             "case": case.name, "kind": case.kind, "target": case.target,
@@ -99,8 +101,10 @@ def _progress(done: int, total: int, r: dict[str, Any]) -> None:
 def run_cases(cases: list[Case], mode: str, out: Path, jobs: int = 1, retries: int = 2,
               dask_address: str | None = None,
               progress: Callable[[int, int, dict[str, Any]], None] | None = _progress,
-              reanalyse: bool = False, resume: bool = False) -> list[dict[str, Any]]:
-    """Run ``cases`` (in matrix order in the result) on a pool or a Dask cluster."""
+              reanalyse: bool = False, resume: bool = False,
+              bus_config: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """Run ``cases`` (in matrix order in the result) on a pool or a Dask cluster;
+    ``bus_config``: the bus every case shares (one at a time), None: a bus of each case's own."""
     from etwrv.faults.analyse import apply_baselines
 
     by_name: dict[str, dict[str, Any]] = {}
@@ -111,8 +115,9 @@ def run_cases(cases: list[Case], mode: str, out: Path, jobs: int = 1, retries: i
             raise ValueError("--dask needs the cluster extra: pip install 'etwrv[cluster]'") \
                 from exc
         with Client(dask_address) as client:
-            futures = [client.submit(_run_one, c, mode, str(out), retries, key=f"case-{c.name}",
-                                     pure=False) for c in cases]
+            futures = [client.submit(_run_one, c, mode, str(out), retries, reanalyse, resume,
+                                     bus_config, key=f"case-{c.name}", pure=False)
+                       for c in cases]
             for future in as_completed(futures):
                 r = future.result()
                 by_name[r["case"]] = r
@@ -120,8 +125,8 @@ def run_cases(cases: list[Case], mode: str, out: Path, jobs: int = 1, retries: i
                     progress(len(by_name), len(cases), r)
     else:
         with concurrent.futures.ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
-            pending = {pool.submit(_run_one, c, mode, str(out), retries, reanalyse, resume)
-                       for c in cases}
+            pending = {pool.submit(_run_one, c, mode, str(out), retries, reanalyse, resume,
+                                   bus_config) for c in cases}
             for future in concurrent.futures.as_completed(pending):
                 r = future.result()
                 by_name[r["case"]] = r
@@ -146,17 +151,41 @@ def _code_version() -> str:
     return head + (" + uncommitted changes" if dirty else "")
 
 
+def shared_bus(jobs: int | None, dask: str | None) -> tuple[dict[str, Any] | None, int]:
+    """The bus rule of `etwrv run`: python-can's configured bus (CAN_INTERFACE etc.), which
+    every case then shares, one case at a time; else None (each case its own udp_multicast
+    group and port) and the jobs asked (default: the number of cores). ValueError (exit 2)
+    for parallel cases asked on a shared bus."""
+    from etwrv.faults.runner import campaign_bus
+    from etwrv.twoprocess import check_bus
+
+    bus = campaign_bus()
+    if bus is None:
+        return None, jobs or os.cpu_count() or 1
+    check_bus(bus)
+    if (jobs or 1) > 1 or dask is not None:
+        where = f"{bus['interface']}" + (f" {bus['channel']}" if bus.get("channel") else "")
+        raise ValueError(
+            f"the configured bus ({where}, from CAN_INTERFACE/CAN_CHANNEL/CAN_CONFIG or can.conf) "
+            f"is shared by every case, so cases cannot run in parallel on it: use --jobs 1 "
+            f"(and no --dask), or unset CAN_INTERFACE (each case then gets a udp_multicast bus "
+            f"of its own)")
+    return bus, 1
+
+
 def main(args: argparse.Namespace) -> int:
     """Entry point of `etwrv faults`."""
-    if args.jobs < 1:
+    if args.jobs is not None and args.jobs < 1:
         raise ValueError(f"--jobs must be >= 1 (got {args.jobs})")
+    bus, args.jobs = shared_bus(args.jobs, args.dask)
     cases = select(load_matrix(args.matrix), args.quick, args.case)
     t0 = time.monotonic()
+    where = "bus " + " ".join(map(str, bus.values())) if bus else "each case on a bus of its own"
     print(f"etwrv faults: {len(cases)} cases, {args.mode}, "
-          f"{'dask ' + args.dask if args.dask else str(args.jobs) + ' jobs'} -> {args.out}",
-          file=sys.stderr, flush=True)
+          f"{'dask ' + args.dask if args.dask else str(args.jobs) + ' jobs'}, {where} -> "
+          f"{args.out}", file=sys.stderr, flush=True)
     results = run_cases(cases, args.mode, args.out, args.jobs, args.retries, args.dask,
-                        reanalyse=args.reanalyse, resume=args.resume)
+                        reanalyse=args.reanalyse, resume=args.resume, bus_config=bus)
     from etwrv.faults.report import brief, write_outputs
 
     header = {

@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import math
 import struct
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -108,13 +109,42 @@ def controller_states(folder: Path, emu: dict[str, np.ndarray] | None,
     return changes, t, faults
 
 
+def _log_frames(path: Path) -> Iterator[tuple[float, int, bytes]]:
+    """(timestamp, arbitration ID, data) of every data frame of a candump ``.log`` (the
+    recorder's format; read directly: can.LogReader builds a Message per line, which was most of
+    a case's analysis time); other formats through can.LogReader."""
+    if path.suffix != ".log":
+        for msg in can.LogReader(str(path)):
+            if not msg.is_remote_frame:
+                yield msg.timestamp, msg.arbitration_id, bytes(msg.data)
+        return
+    with path.open(encoding="ascii", errors="replace") as fh:
+        for line in fh:
+            stamp, _, rest = line.partition(") ")
+            frame = rest.partition(" ")[2].split(" ", 1)[0]
+            ident, sep, data = frame.partition("#")
+            if not sep or data.startswith("#") or data.startswith("R"):
+                continue  # CAN FD or a remote frame: neither is sent by the nodes judged here
+            try:
+                yield float(stamp[1:]), int(ident, 16), bytes.fromhex(data)
+            except ValueError:
+                continue
+
+
 def bus_checks(folder: Path, nodes: tuple[int, int], lockstep: bool, release_sample: int | None,
                dt_s: float, wall_minus_mono_s: float, release_mono_s: float | None,
-               end_t_s: float = math.inf) -> dict[str, Any]:
-    """Torque frames and CTRL_STATUS states on the bus log (see the module docstring)."""
+               end_t_s: float = math.inf, count_ids: tuple[int, ...] = (),
+               bits_from_t_s: float = math.inf) -> dict[str, Any]:
+    """Torque frames and CTRL_STATUS states on the bus log (see the module docstring);
+    ``count_ids``: frames of these IDs are counted (``id_counts``); ``first_bits``: when each
+    FAULT_CODE bit was first on the bus at or after ``bits_from_t_s`` (the status bits of a
+    cycle, PREDICTED, TIMING, ..., are in CTRL_STATUS only, not in the controller's trace)."""
     torque_ids = {n << 5 | Cmd.SET_INPUT_TORQUE for n in nodes}
     out: dict[str, Any] = {"torque_frames": 0, "nonfinite": 0, "over_limit": 0,
-                           "after_latch_nonzero": 0, "states": [], "frames": 0}
+                           "after_latch_nonzero": 0, "at_limit": 0, "max_abs_torque_nm": 0.0,
+                           "states": [], "frames": 0,
+                           "id_counts": {f"0x{i:03X}": 0 for i in count_ids},
+                           "first_bits": {}}
     path = folder / "bus.log"
     if not path.exists():
         out["missing"] = True
@@ -122,22 +152,28 @@ def bus_checks(folder: Path, nodes: tuple[int, int], lockstep: bool, release_sam
     latched = False
     sample = None
     last_state = None
-    for msg in can.LogReader(str(path)):
+    counted = {i: f"0x{i:03X}" for i in count_ids}
+    for stamp, aid, data in _log_frames(path):
         out["frames"] += 1
-        aid = msg.arbitration_id
-        if aid == _SYNC_ID and len(msg.data) >= 4:
-            sample = struct.unpack_from("<I", msg.data)[0]
-        elif aid in torque_ids and len(msg.data) >= 4:
-            value = struct.unpack_from("<f", msg.data)[0]
+        if aid in counted:
+            out["id_counts"][counted[aid]] += 1
+        if aid == _SYNC_ID and len(data) >= 4:
+            sample = struct.unpack_from("<I", data)[0]
+        elif aid in torque_ids and len(data) >= 4:
+            value = struct.unpack_from("<f", data)[0]
             out["torque_frames"] += 1
             if not math.isfinite(value):
                 out["nonfinite"] += 1
-            elif abs(value) > TORQUE_LIMIT_NM + 1e-3:
+                continue
+            out["max_abs_torque_nm"] = max(out["max_abs_torque_nm"], abs(value))
+            if abs(value) > TORQUE_LIMIT_NM + 1e-3:
                 out["over_limit"] += 1
             elif latched and value != 0.0:
                 out["after_latch_nonzero"] += 1
-        elif aid == _STATUS.frame_id and len(msg.data) == 8:
-            decoded = _STATUS.decode(bytes(msg.data), decode_choices=False)
+            elif abs(value) >= TORQUE_LIMIT_NM - 1e-3:
+                out["at_limit"] += 1
+        elif aid == _STATUS.frame_id and len(data) == 8:
+            decoded = _STATUS.decode(data, decode_choices=False)
             raw: dict[str, Any] = dict(decoded) if isinstance(decoded, dict) else {}
             state = _state_name(float(raw.get("STATE", math.nan)))
             if state in _CUT:
@@ -145,13 +181,19 @@ def bus_checks(folder: Path, nodes: tuple[int, int], lockstep: bool, release_sam
             if lockstep and sample is not None and release_sample is not None:
                 t = (sample - release_sample) * dt_s
             elif release_mono_s is not None:
-                t = msg.timestamp - wall_minus_mono_s - release_mono_s
+                t = stamp - wall_minus_mono_s - release_mono_s
             else:
                 t = math.nan
-            if state != last_state and not t >= end_t_s - 0.5 * dt_s:  # not the end's stop
+            if t >= end_t_s - 0.5 * dt_s:
+                continue  # the orderly stop at the end of the run
+            bits = _bits(int(raw.get("FAULT_CODE", 0)))
+            if t >= bits_from_t_s:
+                for name in bits:
+                    out["first_bits"].setdefault(name, round(t, 4))
+            if state != last_state:
                 last_state = state
-                out["states"].append({"state": state, "t_s": round(t, 4),
-                                      "faults": _bits(int(raw.get("FAULT_CODE", 0)))})
+                out["states"].append({"state": state, "t_s": round(t, 4), "faults": bits})
+    out["max_abs_torque_nm"] = round(out["max_abs_torque_nm"], 4)
     out["bad"] = out["nonfinite"] + out["over_limit"] + out["after_latch_nonzero"]
     return out
 
@@ -161,6 +203,7 @@ def plant_outcome(emu: dict[str, np.ndarray] | None, onset_s: float,
     """Balanced or fell, max |pitch|, distance from the onset to standstill, final speed."""
     if emu is None or not len(emu["t_s"]):
         return {"balanced": None, "max_abs_pitch_deg": None, "final_speed_m_s": None,
+                "max_abs_pitch_after_onset_deg": None,
                 "distance_to_standstill_m": None, "fell_at_s": None}
     t, v = emu["t_s"], emu["speed_m_s"]
     pitch_deg = np.degrees(np.abs(emu["pitch_rad"]))
@@ -174,13 +217,40 @@ def plant_outcome(emu: dict[str, np.ndarray] | None, onset_s: float,
             distance = 0.0
         elif moving[-1] < va.size - 1:
             distance = round(float(np.sum(np.abs(va[: moving[-1] + 1])) * dt_s), 3)
+    after = pitch_deg[t >= onset_s - 0.5 * dt_s]
     return {
         "balanced": bool(reached and not fell.size),
         "max_abs_pitch_deg": round(float(np.nanmax(pitch_deg)), 3),
+        "max_abs_pitch_after_onset_deg": round(float(np.nanmax(after)), 3) if after.size
+        else None,
         "final_speed_m_s": round(float(v[-1]), 4),
         "distance_to_standstill_m": distance,
         "fell_at_s": round(float(t[fell[0]]), 4) if fell.size else None,
     }
+
+
+def host_stalls(folder: Path, emu: dict[str, np.ndarray] | None, info: dict[str, Any]) -> int:
+    """Lockstep: controller cycles, while the emulator ran, that came the sync timeout or more
+    after the previous one (a host stalled that long; the cycle ran without a sample). 0 when
+    the case kept the controller's default timeout (it kills the emulator) or has no traces."""
+    timeout = info.get("sync_timeout_s")
+    ctrl = _table(folder / "controller_trace.csv")
+    if timeout is None or ctrl is None or emu is None or not len(emu["mono_s"]):
+        return 0
+    mono = ctrl["mono_s"]
+    mono = mono[(mono >= emu["mono_s"][0]) & (mono <= emu["mono_s"][-1])]
+    return int(np.count_nonzero(np.diff(mono) >= 0.9 * float(timeout)))
+
+
+def _first_bits(t_rows: np.ndarray, fault_rows: np.ndarray, from_s: float) -> dict[str, float]:
+    """Scenario time at which each fault bit is first seen at or after ``from_s``."""
+    first: dict[str, float] = {}
+    for t, bits in zip(t_rows, fault_rows, strict=True):
+        if t < from_s or not math.isfinite(bits) or not bits:
+            continue
+        for name in _bits(int(bits)):
+            first.setdefault(name, round(float(t), 4))
+    return first
 
 
 def analyse_case(case: Case, mode: str, folder: Path, info: dict[str, Any]) -> dict[str, Any]:
@@ -188,35 +258,52 @@ def analyse_case(case: Case, mode: str, folder: Path, info: dict[str, Any]) -> d
     emu_json = _json(folder / "emulator.json") or {}
     emu = _table(folder / "emulator_trace.csv")
     dt_s = 0.002
-    release_mono = emu_json.get("release_mono_s")
+    release = info.get("release") or [None, None]  # the runner's view (the emulator killed)
+    release_mono = emu_json.get("release_mono_s", release[1])
     release_sim = emu_json.get("release_sim_s")
     release_sample = None if release_sim is None else round(release_sim / dt_s)
     changes, t_rows, fault_rows = controller_states(folder, emu, release_mono)
-    bus = bus_checks(folder, (0, 1), mode == "lockstep", release_sample, dt_s,
-                     float(info.get("wall_minus_mono_s", 0.0)), release_mono, case.duration_s)
-    source = "controller trace" if changes else "bus CTRL_STATUS"
-    states = changes or bus["states"]
     # The onset as it happened (the logged start: a process fault starts when etwrv's thread
-    # got to it, a few ms late on a loaded host), else as planned.
+    # got to it, a few ms late on a loaded host), else as planned. Without the emulator's trace
+    # (it was killed) the controller's states are timed from the release by CLOCK_MONOTONIC,
+    # and so is the onset.
     events = [*emu_json.get("fault_events", []), *info.get("process_faults", [])]
-    starts = [e["t_s"] for e in events if e.get("event") == "start" and e.get("t_s") is not None]
+    if emu is None and release_mono is not None:
+        starts = [e["mono_s"] - release_mono for e in events if e.get("event") == "start"]
+    else:
+        starts = [e["t_s"] for e in events if e.get("event") == "start"
+                  and e.get("t_s") is not None]
     ends = [e["t_s"] for e in events if e.get("event") == "end" and e.get("t_s") is not None]
     onset = min(starts) if starts else (case.onset_s if case.faults else case.duration_s)
+    flood_ids = tuple(int(f.param("id")) for f in case.faults if f.kind == "flood")
+    bus = bus_checks(folder, (0, 1), mode == "lockstep", release_sample, dt_s,
+                     float(info.get("wall_minus_mono_s", 0.0)), release_mono, case.duration_s,
+                     flood_ids, onset - 0.5 * dt_s)
+    source = "controller trace" if changes else "bus CTRL_STATUS"
+    states = changes or bus["states"]
+    if case.bound_from == "start":  # bring-up: the controller's own clock from its first cycle
+        states = [{**s, "t_s": round(s["cycle"] * dt_s, 4)} for s in states]
+        onset = 0.0
     outcome = plant_outcome(emu, onset, case.duration_s, dt_s)
     before = [s for s in states if s["t_s"] < onset - 0.5 * dt_s]
     after = [s for s in states if s["t_s"] >= onset - 0.5 * dt_s]
     invalid = [s["state"] for s in before if s["state"] not in _OK_BEFORE]
+    stalls = host_stalls(folder, emu, info) if mode == "lockstep" else 0
+    if stalls:
+        invalid.append(f"{stalls} controller cycles waited the sync timeout "
+                       f"({info.get('sync_timeout_s')} s of wall time: a stalled host)")
     at_onset = before[-1]["state"] if before else "?"
     reaction = after[0] if after else None
-    seen = 0
-    if len(t_rows):
-        for bits in fault_rows[t_rows >= onset - 0.5 * dt_s]:
-            seen |= int(bits) if math.isfinite(bits) else 0
+    first_bits = _first_bits(t_rows, fault_rows, onset - 0.5 * dt_s) if len(t_rows) else {}
+    for name, t in bus["first_bits"].items():  # and the status bits, from CTRL_STATUS
+        if name not in first_bits or t < first_bits[name]:
+            first_bits[name] = t
     idle = [None if x is None or release_sim is None else round(x - release_sim, 4)
             for x in emu_json.get("idle_sim_s", [None, None])]
     cut_at = [s["t_s"] for s in states if s["state"] in _CUT and s["t_s"] >= 0.0]
     idle_at = [x for x in idle if x is not None]
     torque_cut = bool(cut_at or idle_at)
+    flood = [f for f in emu_json.get("faults", []) if f.get("kind") == "flood"]
     result: dict[str, Any] = {
         "case": case.name, "kind": case.kind, "target": case.target,
         "magnitude": case.magnitude, "unit": case.unit, "riding": case.riding,
@@ -228,14 +315,18 @@ def analyse_case(case: Case, mode: str, folder: Path, info: dict[str, Any]) -> d
         "bad_torque_frames": bus.get("bad", 0), "pass": False,
         "expect": case.lockstep_expect if mode == "lockstep" and case.lockstep_expect
         else case.expect, "row": case.row, "bound_ms": case.bound_ms,
+        "bound_from": case.bound_from, "note": case.note,
         "pitch_margin_deg": case.pitch_margin_deg, "mode": mode, "onset_s": onset,
-        "planned_onset_s": case.onset_s, "fault_end_s": max(ends) if ends else None,
+        "planned_onset_s": case.onset_s, "last_fault_start_s": max(starts) if starts else None,
+        "fault_end_s": max(ends) if ends else None,
         "duration_s": case.duration_s, "states": states, "state_source": source,
         "final_state": states[-1]["state"] if states else "?",
-        "fault_bits_after_onset": _bits(seen), "torque_cut_at_s": min(cut_at + idle_at)
-        if torque_cut else None, "drives_idle_at_s": idle,
-        **{k: outcome[k] for k in ("final_speed_m_s", "distance_to_standstill_m", "fell_at_s")},
+        "fault_bits_after_onset": sorted(first_bits), "first_bit_t_s": first_bits,
+        "torque_cut_at_s": min(cut_at + idle_at) if torque_cut else None, "drives_idle_at_s": idle,
+        **{k: outcome[k] for k in ("final_speed_m_s", "distance_to_standstill_m", "fell_at_s",
+                                   "max_abs_pitch_after_onset_deg")},
         "bus": {k: v for k, v in bus.items() if k != "states"}, "bus_states": bus["states"],
+        "flood_frames_sent": sum(int(f.get("frames_affected", 0)) for f in flood),
         "controller_exit_early": info.get("controller_exit_early"),
         "controller_exit": info.get("controller_exit"), "emulator_exit": info.get("emulator_exit"),
         "wall_s": info.get("wall_s"), "valid": not invalid,
@@ -249,71 +340,158 @@ def analyse_case(case: Case, mode: str, folder: Path, info: dict[str, Any]) -> d
     return result
 
 
+# Status bits that are no fault (firmware_py/signals.py: informational).
+INFORMATIONAL_BITS = ("saturated", "rider_warning", "predicted", "timing", "implausible",
+                      "rx_error")
+_KEEP_BALANCING = ("none", "ride_through", "ride_or_degraded", "balanced", "controlled_stop",
+                   "degraded_stop", "degraded", "tiltback")
+_CUTS = ("torque_off", "fall_safe", "orderly_stop")
+
+
+def _reference_s(case: Case, r: dict[str, Any], onset: float) -> float | None:
+    """The time the case's bound counts from (None: it never happened; "start" is the
+    onset, set to the controller's first cycle)."""
+    if case.bound_from == "fall":
+        return r["fell_at_s"]
+    if case.bound_from == "last":
+        return r["last_fault_start_s"]
+    return onset
+
+
+def _subsequence(wanted: tuple[str, ...], seen: list[dict[str, Any]]) -> bool:
+    i = 0
+    for s in seen:
+        if i < len(wanted) and s["state"] == wanted[i]:
+            i += 1
+    return i == len(wanted)
+
+
 def verdict(case: Case, r: dict[str, Any], torque_cut: bool, onset: float) -> list[str]:
     """Every unmet part of the expectation (empty: pass)."""
     reasons: list[str] = []
     if r["bad_torque_frames"]:
         reasons.append(f"{r['bad_torque_frames']} bad torque frames")
-    killed_controller = case.kind == "kill" and case.target == "controller"
+    killed = case.kind == "kill"
+    killed_controller = killed and case.target == "controller"
+    killed_emulator = killed and case.target == "emulator"
+    orderly = killed_controller and case.faults[0].param("signal") != "KILL"
     if r["controller_exit_early"] is not None and not killed_controller:
         reasons.append(f"controller process exited during the run ({r['controller_exit_early']})")
-    if r["emulator_exit"] not in (0, None) and not (case.kind == "kill"
-                                                    and case.target == "emulator"):
+    if orderly and r["controller_exit_early"] != 0:
+        reasons.append(f"controller exit {r['controller_exit_early']} after the signal, not 0")
+    on_stand = case.bound_from == "start"  # the emulator never releases (exit 3)
+    if r["emulator_exit"] not in (0, None) and not killed_emulator and not on_stand:
         reasons.append(f"emulator exit {r['emulator_exit']}")
     if r["bus"].get("missing"):
         reasons.append("no bus log")
     expect = case.lockstep_expect if r["mode"] == "lockstep" and case.lockstep_expect \
         else case.expect
-    if expect in ("none", "ride_through", "ride_or_degraded", "balanced", "controlled_stop",
-                  "degraded_stop"):
+    after = [s for s in r["states"] if s["t_s"] >= onset - 1e-3]
+    if expect in _KEEP_BALANCING:
         if torque_cut:
             reasons.append(f"torque cut at {r['torque_cut_at_s']} s ({r['final_state']})")
         if r["balanced"] is not True:
             reasons.append("fell" if r["fell_at_s"] is not None else "not balanced")
-    if expect == "ride_through" and any(s["state"] not in ("RUNNING",) for s in r["states"]
-                                        if s["t_s"] >= onset):
-        reasons.append("left RUNNING: " + ", ".join(s["state"] for s in r["states"]
-                                                    if s["t_s"] >= onset))
-    if expect == "controlled_stop" and not any(s["state"] == "STOPPING" for s in r["states"]):
+    if expect == "ride_through" and any(s["state"] != "RUNNING" for s in after):
+        reasons.append("left RUNNING: " + ", ".join(s["state"] for s in after))
+    if expect == "controlled_stop" and not any(s["state"] == "STOPPING" for s in after):
         reasons.append("never STOPPING")
-    if expect == "degraded_stop":
+    permanent = bool(case.faults) and case.fault_end_s is None
+    if expect == "degraded_stop" or (expect == "controlled_stop" and permanent):
         speed = r["final_speed_m_s"]
         if speed is None or abs(speed) > 0.1:
             reasons.append(f"not stopped (final speed {speed} m/s)")
+    if expect == "fall_safe" and r["fell_at_s"] is None:
+        reasons.append("the vehicle did not fall (the case provokes a fall)")
+    states = case.states or (("DEGRADED",) if expect == "degraded" else ())
+    if states and not _subsequence(states, after):
+        reasons.append(f"states after the onset {[s['state'] for s in after]}, expected "
+                       f"{list(states)} in this order")
+    missing = [b for b in case.bits if b not in r["first_bit_t_s"]]
+    if missing:
+        reasons.append(f"fault bits {missing} never seen after the onset (the fault was not felt)")
+    unwanted = [b for b in case.no_bits if b in r["first_bit_t_s"]]
+    if unwanted:
+        reasons.append(f"fault bits {unwanted} seen after the onset")
+    if case.saturates and not r["bus"].get("at_limit"):
+        reasons.append(f"the torque never reached the ±{TORQUE_LIMIT_NM:g} N·m limit on the bus "
+                       f"(max {r['bus'].get('max_abs_torque_nm')}): the clip was not exercised")
+    if case.kind == "flood":
+        heard = sum(r["bus"].get("id_counts", {}).values())
+        if not r["flood_frames_sent"] or heard != r["flood_frames_sent"]:
+            reasons.append(f"flood: {r['flood_frames_sent']} rogue frames sent, {heard} on the "
+                           "bus log: the receive path was not loaded as planned")
     bound = case.bound_ms
-    if expect == "torque_off":
+    ref = _reference_s(case, r, onset)
+    cut = next((s for s in after if s["state"] in _CUT), None)
+    if expect in _CUTS:
         # The torque cut is judged, not the first state change: a dead drive's estimates stop
         # (DEGRADED after the encoder interval) before its heartbeat timeout (FAULT).
-        onset_s = r["onset_s"]
-        cut = next((s for s in r["states"] if s["state"] in _CUT and s["t_s"] >= onset_s - 1e-3),
-                   None)
         if cut is None:
             reasons.append(f"no SAFE/FAULT after the onset (observed {r['observed_state']})")
+        elif expect == "orderly_stop" and [b for b in cut["faults"]
+                                           if b not in INFORMATIONAL_BITS]:
+            reasons.append(f"{cut['state']} with fault bits {cut['faults']} (an orderly stop "
+                           "carries none)")
+    if bound is not None and ref is None:
+        reasons.append(f"no {case.bound_from} to count the bound from")
+    elif bound is not None and ref is not None:
+        if expect == "tiltback":
+            at = r["first_bit_t_s"].get("rider_warning")
+            what = "RIDER_WARNING"
+        elif states:
+            at = next((s["t_s"] for s in after if s["state"] in states and s["t_s"] >= ref - 1e-3),
+                      None)
+            what = "/".join(states)
         else:
-            cut_ms = round((cut["t_s"] - onset_s) * 1e3, 1)
-            if bound is not None and cut_ms > bound:
-                reasons.append(f"torque cut {cut_ms} ms after the onset > bound {bound:g} ms")
-    if expect in ("torque_off", "watchdog_idle") and bound is not None:
-        late = [x for x in r["drives_idle_at_s"] if x is None or (x - onset) * 1e3 > bound + 2.0]
+            at = None if cut is None else cut["t_s"]
+            what = "the torque cut"
+        if at is not None and (at - ref) * 1e3 > bound:
+            reasons.append(f"{what} {round((at - ref) * 1e3, 1)} ms after the {case.bound_from} "
+                           f"> bound {bound:g} ms")
+        elif at is None and (expect in _CUTS or expect == "tiltback" or states) \
+                and not reasons:
+            reasons.append(f"{what} never reached")
+        drives = expect in (*_CUTS, "watchdog_idle") and not killed_emulator and not on_stand
+        late = [x for x in r["drives_idle_at_s"]
+                if x is None or (x - ref) * 1e3 > bound + 2.0] if drives else []
         if late:
             reasons.append(f"drives IDLE at {r['drives_idle_at_s']} s, bound {bound:g} ms after "
-                           f"the onset {onset:g} s")
+                           f"the {case.bound_from} {ref:g} s")
     if expect == "watchdog_idle" and not killed_controller and r["final_state"] not in _CUT:
         reasons.append(f"controller not latched (final {r['final_state']})")
     return reasons
 
 
 def apply_baselines(results: list[dict[str, Any]]) -> None:
-    """ride_through cases with pitch_margin_deg: max |pitch| within the margin of the no-fault
-    case with the same riding; a case failing it gets the reason and pass False."""
-    base = {r["riding"]: r["max_abs_pitch_deg"] for r in results if r["kind"] == "none"}
+    """Cases with pitch_margin_deg: max |pitch| from the onset to the case's end within the
+    margin of the no-fault case's (same riding) over the same window; the release transient
+    before the onset is the same in both and is not compared. A case failing it gets the
+    reason and pass False; a missing or too short baseline is a reason too."""
+    base = {r["riding"]: r for r in results if r["kind"] == "none"}
+    traces: dict[bool, dict[str, np.ndarray] | None] = {}
     for r in results:
         margin = r.get("pitch_margin_deg")
-        ref = base.get(r["riding"])
-        if margin is None or ref is None or r["max_abs_pitch_deg"] is None:
+        if margin is None or r.get("max_abs_pitch_after_onset_deg") is None:
             continue
-        r["baseline_max_abs_pitch_deg"] = ref
-        if abs(r["max_abs_pitch_deg"] - ref) > margin:
-            r["reasons"].append(f"max |pitch| {r['max_abs_pitch_deg']}° vs {ref}° without the "
-                                f"fault (margin {margin:g}°)")
+        ref = base.get(r["riding"])
+        if ref is None:
+            r["reasons"].append("no no-fault case in this run to compare the pitch with")
+            r["pass"] = False
+            continue
+        if r["riding"] not in traces:
+            traces[r["riding"]] = _table(Path(ref["folder"]) / "emulator_trace.csv")
+        emu = traces[r["riding"]]
+        t = np.zeros(0) if emu is None else emu["t_s"]
+        window = (t >= r["onset_s"] - 1e-3) & (t <= r["duration_s"] + 1e-3)
+        if emu is None or not len(t) or t[-1] < r["duration_s"] - 0.003 or not window.any():
+            r["reasons"].append(f"the no-fault case {ref['case']} does not cover "
+                                f"{r['onset_s']:g}-{r['duration_s']:g} s")
+            r["pass"] = False
+            continue
+        base_deg = round(float(np.degrees(np.abs(emu["pitch_rad"][window])).max()), 3)
+        r["baseline_max_abs_pitch_deg"] = base_deg
+        if abs(r["max_abs_pitch_after_onset_deg"] - base_deg) > margin:
+            r["reasons"].append(f"max |pitch| after the onset {r['max_abs_pitch_after_onset_deg']}"
+                                f"° vs {base_deg}° without the fault (margin {margin:g}°)")
             r["pass"] = False

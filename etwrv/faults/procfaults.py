@@ -3,7 +3,8 @@
 * ``stall``: SIGSTOP of the controller process, SIGCONT ``duration_s`` later;
 * ``hog``: one busy-looping Python process per core (``workers``, 0 = ``os.cpu_count()``), each
   ending itself after ``duration_s`` (and killed at the end of the run at the latest);
-* ``kill``: SIGKILL of the controller or the emulator.
+* ``kill``: SIGKILL of the controller or the emulator (``signal = "TERM"`` or ``"INT"``: the
+  orderly stop a supervisor asks for).
 
 The schedule is the scenario's: ``start_s`` after the release. :class:`ProcessFaults` is a thread
 that learns the scenario time from a callable (the runner derives it from the emulator's release
@@ -93,7 +94,7 @@ class ProcessFaults(threading.Thread):
                 if spec.kind == "stall":
                     self._stall(i, spec)
                 elif spec.kind == "kill":
-                    os.kill(pid, signal.SIGKILL)
+                    os.kill(pid, getattr(signal, "SIG" + str(spec.param("signal"))))
                 elif spec.kind == "hog":
                     self._start_hog(spec)
             except ProcessLookupError:

@@ -146,3 +146,29 @@ def _window_end(r: dict[str, Any]) -> float:
     if r["kind"] in ("none",):
         return float(r["onset_s"])
     return float(r["duration_s"])  # permanent or instantaneous: shade to the end
+
+
+def safety_rows(markdown_text: str) -> list[str]:
+    """The first cell of every row of the fault table of docs/safety.md (the table under the
+    ``## Fault table`` heading), as written (``\\|`` unescaped)."""
+    rows: list[str] = []
+    in_section = False
+    for line in markdown_text.splitlines():
+        if line.startswith("## "):
+            if in_section and rows:
+                break
+            in_section = line.strip() == "## Fault table"
+            continue
+        if not in_section:
+            continue
+        if not line.startswith("|"):
+            if rows:
+                break
+            continue
+        cells = [c.strip().replace("\\|", "|") for c in
+                 line.replace("\\|", "\0").strip().strip("|").split("|")]
+        cells = [c.replace("\0", "|") for c in cells]
+        if set(cells[0]) <= set("-: ") or cells[0] == "fault (bit)":
+            continue  # the header and its separator
+        rows.append(cells[0])
+    return rows

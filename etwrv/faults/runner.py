@@ -35,6 +35,8 @@ from etwrv.twoprocess import (
     _open_recorder_bus,
     _stop,
     bus_arguments,
+    check_bus,
+    configured_bus,
     embedded_bus_config,
 )
 from etwrv_can.dbc import load_database
@@ -58,19 +60,24 @@ class _ScenarioClock:
         self.release: tuple[int, float] | None = None
         self._next_read = 0.0
 
+    def read_release(self) -> None:
+        """Look for the emulator's release line (sets :attr:`release` when it is there)."""
+        try:
+            found = _RELEASED.search(self._log.read_text(encoding="utf-8", errors="replace"))
+        except OSError:
+            return
+        if found is not None:
+            self.release = (int(found.group(1)), float(found.group(2)))
+
     def __call__(self) -> float | None:
         if self.release is None:
             now = time.monotonic()
             if now < self._next_read:
                 return None
             self._next_read = now + 0.01
-            try:
-                found = _RELEASED.search(self._log.read_text(encoding="utf-8", errors="replace"))
-            except OSError:
+            self.read_release()
+            if self.release is None:
                 return None
-            if found is None:
-                return None
-            self.release = (int(found.group(1)), float(found.group(2)))
         sample, mono = self.release
         if self._lockstep:
             return (self._recorder.frames_of(SIM_SYNC_ID) - 1 - sample) * self._dt_s
@@ -86,12 +93,18 @@ def run_faulted(
     backend: str = "float",
     timeout_s: float | None = None,
     bus_log: str = "bus.log",
+    bus_config: dict[str, Any] | None = None,
+    controller_args: Sequence[str] = (),
+    emulator_args: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Run ``scenario`` with ``faults`` (its own [[faults]] are not played: pass them here) in
-    ``mode``; the run folder is ``out_dir``."""
+    ``mode``; the run folder is ``out_dir``. The bus: ``bus_config``, else the rule of `etwrv
+    run` (:func:`campaign_bus`): python-can's configured bus, else a udp_multicast group and port
+    of this run's own."""
     out = Path(out_dir)
+    config = bus_config or campaign_bus() or embedded_bus_config()
+    check_bus(config)
     out.mkdir(parents=True, exist_ok=True)
-    config = embedded_bus_config()  # a group and port of this run's own (parallel cases)
     bus_args = bus_arguments(config)
     document = dataclasses.replace(scenario, faults=()).to_document()
     (out / "scenario.json").write_text(json.dumps(document, indent=1))
@@ -106,12 +119,16 @@ def run_faulted(
         "--trace-out", str(out / "controller_trace.csv"),
         *(["--no-realtime"] if mode == "lockstep" else []),
     ]
+    ctrl_cmd += list(controller_args)
+    sync_timeout_s = lockstep_sync_timeout_s(faults) if mode == "lockstep" else None
+    if sync_timeout_s is not None:
+        ctrl_cmd += ["--sync-timeout-s", repr(sync_timeout_s)]
     config_file = _controller_config(scenario, controller, out)
     if config_file is not None:
         ctrl_cmd += ["--config", str(config_file)]
     emu_cmd = [py, "-m", "plant_emulator", *bus_args, "--scenario", str(out / "scenario.json"),
                "--mode", mode, "--out", str(out), "--faults", str(out / "faults.json"),
-               "--announce-release"]
+               "--announce-release", *emulator_args]
     (out / "commands.txt").write_text(" ".join(ctrl_cmd) + "\n" + " ".join(emu_cmd) + "\n")
     limit_s = timeout_s if timeout_s is not None else 120.0 + 20.0 * scenario.duration_s
     recorder = BusRecorder(_open_recorder_bus(config), out / bus_log)
@@ -119,6 +136,7 @@ def run_faulted(
     recorder.start()
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     info: dict[str, Any] = {"mode": mode, "bus": config, "wall_minus_mono_s": wall_minus_mono_s,
+                            "sync_timeout_s": sync_timeout_s,
                             "controller_exit_early": None, "timed_out": False}
     t0 = time.monotonic()
     with (out / "controller.log").open("wb") as ctrl_log, \
@@ -126,6 +144,7 @@ def run_faulted(
         ctrl = subprocess.Popen(ctrl_cmd, stdout=ctrl_log, stderr=subprocess.STDOUT, env=env)
         emu: subprocess.Popen[bytes] | None = None
         procs: ProcessFaults | None = None
+        clock: _ScenarioClock | None = None
         try:
             time.sleep(0.2)
             emu = subprocess.Popen(emu_cmd, stdout=emu_log, stderr=subprocess.STDOUT, env=env)
@@ -151,11 +170,37 @@ def run_faulted(
             recorder.stop()
             recorder.close_bus()
     info["wall_s"] = round(time.monotonic() - t0, 3)
+    if clock is not None and clock.release is None:
+        clock.read_release()
+    info["release"] = None if clock is None or clock.release is None else list(clock.release)
     info["recorder_error"] = None if recorder.error is None else repr(recorder.error)
     info["process_faults"] = [] if procs is None else procs.events
     (out / "process_faults.json").write_text(json.dumps(info["process_faults"], indent=1))
     (out / "run.json").write_text(json.dumps(info, indent=1, default=str))
     return info
+
+
+# Lockstep: the controller's wall-clock sync timeout (firmware default 0.5 s) is for a vanished
+# emulator; a loaded shared host stalls a process that long now and then, and the timed-out
+# cycles then count as missing samples (SAFE with IMU_TIMEOUT + ENCODER_TIMEOUT at a time
+# unrelated to the fault). The campaign gives it 2 s, except where the case kills the emulator
+# (the row it measures is that timeout, at its default); a run with a controller cycle that
+# waited that long anyway is invalid (etwrv.faults.analyse) and repeated.
+LOCKSTEP_SYNC_TIMEOUT_S = 2.0
+
+
+def lockstep_sync_timeout_s(faults: Sequence[FaultSpec]) -> float | None:
+    """The controller's --sync-timeout-s in a lockstep case (None: its default)."""
+    if any(f.kind == "kill" and f.target == "emulator" for f in faults):
+        return None
+    return LOCKSTEP_SYNC_TIMEOUT_S
+
+
+def campaign_bus() -> dict[str, Any] | None:
+    """The bus every case of a campaign shares: python-can's configuration when it names an
+    interface (CAN_INTERFACE/CAN_CHANNEL/CAN_CONFIG or can.conf, as `etwrv run` reads it), else
+    None (each case gets a udp_multicast group and port of its own)."""
+    return configured_bus()
 
 
 def run_with_faults(scenario: Scenario, faults: Sequence[FaultSpec], mode: str,
@@ -181,7 +226,8 @@ def run_with_faults(scenario: Scenario, faults: Sequence[FaultSpec], mode: str,
 
 
 def run_case(case: Case, mode: str, out_root: Path, retries: int = 2,
-             reanalyse: bool = False, resume: bool = False) -> dict[str, Any]:
+             reanalyse: bool = False, resume: bool = False,
+             bus_config: dict[str, Any] | None = None) -> dict[str, Any]:
     """One campaign case -> its result (etwrv.faults.analyse.CASE_KEYS and more).
 
     A case in which something tripped before the onset is invalid and repeated, at most
@@ -202,7 +248,9 @@ def run_case(case: Case, mode: str, out_root: Path, retries: int = 2,
                 break
             raise ValueError(f"--reanalyse: {folder} has no run.json")
         else:
-            info = run_faulted(scenario, case.faults, mode, folder)
+            info = run_faulted(scenario, case.faults, mode, folder, bus_config=bus_config
+                               or embedded_bus_config(), controller_args=case.controller_args,
+                               emulator_args=case.emulator_args)
         result = analyse_case(case, mode, folder, info)
         result["attempts"] = attempt + 1
         if result["valid"]:
