@@ -187,7 +187,7 @@ def bus_checks(folder: Path, nodes: tuple[int, int], lockstep: bool, release_sam
             if t >= end_t_s - 0.5 * dt_s:
                 continue  # the orderly stop at the end of the run
             bits = _bits(int(raw.get("FAULT_CODE", 0)))
-            if t >= bits_from_t_s:
+            if bits_from_t_s <= t < end_t_s - 2.5 * dt_s:  # not the sensors' end with the run
                 for name in bits:
                     out["first_bits"].setdefault(name, round(t, 4))
             if state != last_state:
@@ -242,11 +242,12 @@ def host_stalls(folder: Path, emu: dict[str, np.ndarray] | None, info: dict[str,
     return int(np.count_nonzero(np.diff(mono) >= 0.9 * float(timeout)))
 
 
-def _first_bits(t_rows: np.ndarray, fault_rows: np.ndarray, from_s: float) -> dict[str, float]:
-    """Scenario time at which each fault bit is first seen at or after ``from_s``."""
+def _first_bits(t_rows: np.ndarray, fault_rows: np.ndarray, from_s: float,
+                to_s: float = math.inf) -> dict[str, float]:
+    """Scenario time at which each fault bit is first seen in [from_s, to_s)."""
     first: dict[str, float] = {}
     for t, bits in zip(t_rows, fault_rows, strict=True):
-        if t < from_s or not math.isfinite(bits) or not bits:
+        if not from_s <= t < to_s or not math.isfinite(bits) or not bits:
             continue
         for name in _bits(int(bits)):
             first.setdefault(name, round(float(t), 4))
@@ -294,7 +295,9 @@ def analyse_case(case: Case, mode: str, folder: Path, info: dict[str, Any]) -> d
                        f"({info.get('sync_timeout_s')} s of wall time: a stalled host)")
     at_onset = before[-1]["state"] if before else "?"
     reaction = after[0] if after else None
-    first_bits = _first_bits(t_rows, fault_rows, onset - 0.5 * dt_s) if len(t_rows) else {}
+    # Not the last cycles: when the emulator stops, the sensors stop too (the run's end).
+    first_bits = _first_bits(t_rows, fault_rows, onset - 0.5 * dt_s,
+                             case.duration_s - 2.5 * dt_s) if len(t_rows) else {}
     for name, t in bus["first_bits"].items():  # and the status bits, from CTRL_STATUS
         if name not in first_bits or t < first_bits[name]:
             first_bits[name] = t

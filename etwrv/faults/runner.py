@@ -146,7 +146,8 @@ def run_faulted(
         procs: ProcessFaults | None = None
         clock: _ScenarioClock | None = None
         try:
-            time.sleep(0.2)
+            if mode != "lockstep":  # lockstep: the emulator starts when it hears the controller
+                time.sleep(0.2)
             emu = subprocess.Popen(emu_cmd, stdout=emu_log, stderr=subprocess.STDOUT, env=env)
             clock = _ScenarioClock(out / "emulator.log", recorder, mode == "lockstep",
                                    1.0 / scenario.control_rate_hz)
