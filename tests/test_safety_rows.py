@@ -18,11 +18,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from etwrv.faults.analyse import TORQUE_LIMIT_NM
 from etwrv.faults.matrix import Case, load_matrix
 from etwrv.faults.report import safety_rows
+from etwrv.runfiles import read_table
 
 ROOT = Path(__file__).resolve().parent.parent
 ROWS = safety_rows((ROOT / "docs" / "safety.md").read_text(encoding="utf-8"))
@@ -86,7 +88,10 @@ def quick_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, A
         capture_output=True, text=True, timeout=1800, env=_own_bus_env(), cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-3000:]
     brief = json.loads(proc.stdout.strip().splitlines()[-1])
-    full = json.loads((out / "faults.json").read_text())["results"]
+    doc = json.loads((out / "faults.json").read_text())
+    full = doc["results"]
+    print(f"\netwrv faults --quick --jobs 2: {len(full)} cases, {doc['header']['wall_s']:.0f} s "
+          "wall", file=sys.stderr)
     assert [r["case"] for r in brief] == [r["case"] for r in full]
     assert {r["case"] for r in full} == set(_quick_cases())
     return {r["case"]: r for r in full}
@@ -131,6 +136,13 @@ def test_quick_case_meets_its_row(row: str, quick_run: dict[str, dict[str, Any]]
         assert ref is not None, case.name
         if expect == "tiltback":
             at = r["first_bit_t_s"].get("rider_warning")
+        elif expect == "orderly_stop":  # the controller's cycles after the signal, its trace
+            kill = next(e["mono_s"] for e in r["process_faults"] if e["event"] == "start")
+            trace = read_table(Path(r["folder"]) / "controller_trace.csv")
+            after_kill = trace["state"][trace["mono_s"] > kill]
+            cycles = int(np.argmax(after_kill >= 3.0)) + 1  # SAFE 3, FAULT 4
+            assert after_kill[cycles - 1] >= 3.0 and cycles == r["signal_to_stop_cycles"]
+            at = ref + cycles * 0.002
         elif case.states or expect == "degraded":
             at = _first(states, case.states or ("DEGRADED",), ref)
         else:
@@ -142,7 +154,9 @@ def test_quick_case_meets_its_row(row: str, quick_run: dict[str, dict[str, Any]]
         if expect == "orderly_stop":
             assert cut["state"] == "SAFE" and r["controller_exit_early"] == 0, case.name
         if case.bound_from != "start" and case.target != "emulator":  # drives IDLE too
-            assert all(x is not None and (x - ref) * 1e3 <= case.bound_ms + 2.0
+            idle_ref, idle_ms = (cut["t_s"], 4.0) if expect == "orderly_stop" else (
+                ref, case.bound_ms)  # an orderly stop: with its SAFE
+            assert all(x is not None and (x - idle_ref) * 1e3 <= idle_ms + 2.0
                        for x in r["drives_idle_at_s"]), (case.name, r["drives_idle_at_s"])
     if case.saturates:
         assert bus["at_limit"] > 0, (case.name, bus)

@@ -33,9 +33,13 @@ def section(runs: list[tuple[list[dict[str, Any]], dict[str, Any]]]) -> str:
              "outcome and every reason, is [faults-campaign.md](faults-campaign.md) (how the "
              "cases are built and judged: [faults.md](faults.md)). Expected reactions are the "
              "bars of the ride-through issue, so a failing case is the gap between those bars and "
-             "the firmware named in the header. Lockstep SAFE trips with IMU_TIMEOUT + "
-             "ENCODER_TIMEOUT at times unrelated to the fault are the controller's own "
-             "wall-clock sync timeout on a loaded host ([faults.md](faults.md), known issue).",
+             "the firmware named in the header. Every row of the fault table above is measured "
+             "by its cases, one of them in `--quick` (tier 1, tests/test_safety_rows.py, checks "
+             "each row's reaction and bound); the row-to-case map with results is in "
+             "[faults-campaign.md](faults-campaign.md#the-rows-of-docssafetymd-and-their-cases). "
+             "In lockstep the controller's wall-clock sync timeout is 2 s (0.5 s where the case "
+             "kills the emulator); a run in which a cycle still waited that long (a stalled "
+             "host) is invalid and repeated, not judged.",
              ""]
     for results, header in runs:
         n_pass = sum(1 for r in results if r["pass"])

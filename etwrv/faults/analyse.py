@@ -242,6 +242,19 @@ def host_stalls(folder: Path, emu: dict[str, np.ndarray] | None, info: dict[str,
     return int(np.count_nonzero(np.diff(mono) >= 0.9 * float(timeout)))
 
 
+def cycles_to_stop(folder: Path, signal_mono_s: float) -> int | None:
+    """Controller cycles from a signal (its CLOCK_MONOTONIC time) to the first SAFE/FAULT row,
+    that one included: 1 when the very next cycle stopped (the controller's own trace)."""
+    ctrl = _table(folder / "controller_trace.csv")
+    if ctrl is None:
+        return None
+    rows = ctrl["mono_s"] > signal_mono_s
+    cut = np.nonzero(rows & np.isin(ctrl["state"], [3.0, 4.0]))[0]
+    if not cut.size:
+        return None
+    return int(np.count_nonzero(rows[: cut[0] + 1]))
+
+
 def _first_bits(t_rows: np.ndarray, fault_rows: np.ndarray, from_s: float,
                 to_s: float = math.inf) -> dict[str, float]:
     """Scenario time at which each fault bit is first seen in [from_s, to_s)."""
@@ -336,6 +349,9 @@ def analyse_case(case: Case, mode: str, folder: Path, info: dict[str, Any]) -> d
         "invalid_because": invalid, "fault_events": emu_json.get("fault_events", []),
         "process_faults": info.get("process_faults", []), "folder": str(folder),
     }
+    signals = [e["mono_s"] for e in info.get("process_faults", []) if e.get("event") == "start"
+               and e.get("kind") == "kill"]
+    result["signal_to_stop_cycles"] = cycles_to_stop(folder, signals[0]) if signals else None
     result["reasons"] = verdict(case, result, torque_cut, onset)
     if invalid:
         result["reasons"].insert(0, f"invalid: {', '.join(invalid)} before the onset")
@@ -442,6 +458,10 @@ def verdict(case: Case, r: dict[str, Any], torque_cut: bool, onset: float) -> li
         if expect == "tiltback":
             at = r["first_bit_t_s"].get("rider_warning")
             what = "RIDER_WARNING"
+        elif expect == "orderly_stop":  # on the controller's clock: cycles after the signal
+            n = r.get("signal_to_stop_cycles")
+            at = None if n is None else ref + n * 0.002
+            what = f"SAFE ({n} controller cycles after the signal)"
         elif states:
             at = next((s["t_s"] for s in after if s["state"] in states and s["t_s"] >= ref - 1e-3),
                       None)
@@ -456,11 +476,13 @@ def verdict(case: Case, r: dict[str, Any], torque_cut: bool, onset: float) -> li
                 and not reasons:
             reasons.append(f"{what} never reached")
         drives = expect in (*_CUTS, "watchdog_idle") and not killed_emulator and not on_stand
+        # An orderly stop's bound is in controller cycles: its drives go IDLE with the SAFE.
+        idle_ref, idle_ms = (cut["t_s"], 4.0) if expect == "orderly_stop" and cut else (ref, bound)
         late = [x for x in r["drives_idle_at_s"]
-                if x is None or (x - ref) * 1e3 > bound + 2.0] if drives else []
+                if x is None or (x - idle_ref) * 1e3 > idle_ms + 2.0] if drives else []
         if late:
-            reasons.append(f"drives IDLE at {r['drives_idle_at_s']} s, bound {bound:g} ms after "
-                           f"the {case.bound_from} {ref:g} s")
+            reasons.append(f"drives IDLE at {r['drives_idle_at_s']} s, bound {idle_ms:g} ms "
+                           f"after {idle_ref:g} s")
     if expect == "watchdog_idle" and not killed_controller and r["final_state"] not in _CUT:
         reasons.append(f"controller not latched (final {r['final_state']})")
     return reasons
