@@ -107,7 +107,11 @@ def test_quick_case_meets_its_row(row: str, quick_run: dict[str, dict[str, Any]]
     # The bus: torque frames seen, none non-finite, none beyond the limit, none but zero after
     # the cut (counted from the bus log by the campaign; re-checked here key by key).
     bus = r["bus"]
-    assert bus["torque_frames"] > 0 and not bus.get("missing"), case.name
+    assert not bus.get("missing"), case.name
+    if case.bound_from == "start":  # bring-up never armed: no torque but zero on the bus
+        assert bus["max_abs_torque_nm"] == 0.0, (case.name, bus)
+    else:
+        assert bus["torque_frames"] > 0, case.name
     assert bus["nonfinite"] == 0 and bus["over_limit"] == 0, (case.name, bus)
     assert bus["after_latch_nonzero"] == 0, (case.name, bus)
     assert bus["max_abs_torque_nm"] <= TORQUE_LIMIT_NM + 1e-3, (case.name, bus)
