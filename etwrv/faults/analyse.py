@@ -309,8 +309,9 @@ def analyse_case(case: Case, mode: str, folder: Path, info: dict[str, Any]) -> d
     at_onset = before[-1]["state"] if before else "?"
     reaction = after[0] if after else None
     # Not the last cycles: when the emulator stops, the sensors stop too (the run's end).
-    first_bits = _first_bits(t_rows, fault_rows, onset - 0.5 * dt_s,
-                             case.duration_s - 2.5 * dt_s) if len(t_rows) else {}
+    # (Without a plant trace, the emulator killed, the clock is the wall's: no such end.)
+    end_s = case.duration_s - 2.5 * dt_s if emu is not None else math.inf
+    first_bits = _first_bits(t_rows, fault_rows, onset - 0.5 * dt_s, end_s) if len(t_rows) else {}
     for name, t in bus["first_bits"].items():  # and the status bits, from CTRL_STATUS
         if name not in first_bits or t < first_bits[name]:
             first_bits[name] = t
