@@ -14,7 +14,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from etwrv.faults.report import markdown, summary_by_kind
+from etwrv.faults.matrix import load_matrix
+from etwrv.faults.report import markdown, safety_rows, summary_by_kind
 
 ROOT = Path(__file__).resolve().parent.parent
 BEGIN, END = "<!-- fault-campaign -->", "<!-- /fault-campaign -->"
@@ -32,9 +33,13 @@ def section(runs: list[tuple[list[dict[str, Any]], dict[str, Any]]]) -> str:
              "outcome and every reason, is [faults-campaign.md](faults-campaign.md) (how the "
              "cases are built and judged: [faults.md](faults.md)). Expected reactions are the "
              "bars of the ride-through issue, so a failing case is the gap between those bars and "
-             "the firmware named in the header. Lockstep SAFE trips with IMU_TIMEOUT + "
-             "ENCODER_TIMEOUT at times unrelated to the fault are the controller's own "
-             "wall-clock sync timeout on a loaded host ([faults.md](faults.md), known issue).",
+             "the firmware named in the header. Every row of the fault table above is measured "
+             "by its cases, one of them in `--quick` (tier 1, tests/test_safety_rows.py, checks "
+             "each row's reaction and bound); the row-to-case map with results is in "
+             "[faults-campaign.md](faults-campaign.md#the-rows-of-docssafetymd-and-their-cases). "
+             "In lockstep the controller's wall-clock sync timeout is 2 s (0.5 s where the case "
+             "kills the emulator); a run in which a cycle still waited that long (a stalled "
+             "host) is invalid and repeated, not judged.",
              ""]
     for results, header in runs:
         n_pass = sum(1 for r in results if r["pass"])
@@ -56,6 +61,68 @@ def section(runs: list[tuple[list[dict[str, Any]], dict[str, Any]]]) -> str:
     return "\n".join(lines)
 
 
+LIMITS = """## What these cases cannot show
+
+- **flood**: on `udp_multicast` there is no arbitration, so a rogue node cannot starve
+  anyone: every rogue frame is delivered and read. The case measures the receive path's load
+  (the controller reads and drops 2000 extra frames/s, 4 a cycle on top of ~8, and must still
+  use every sample: its pass needs every rogue frame on the bus log and no PREDICTED cycle).
+  On a real CAN bus ID 0x000 wins every arbitration, and a flood near the bus's capacity
+  delays or starves the sensors' frames (then the IMU and encoder rows react). Only a real
+  bus shows that: the SocketCAN tier (`tools/vm-test`, vcan0 in a VM) could, for its
+  queueing; vcan has no arbitration either, so a physical bus or a CAN interface with a
+  bit-timing model is the tier that could.
+- **non-finite measurement / control output**: every bus input is checked before the
+  Measurements (a NaN or inf Vel_Estimate is counted by the drive client and dropped), so
+  from the bus these rows' own reactions (SAFE, FAULT) cannot be reached; their cases show that
+  a NaN or inf on the bus never reaches the torque. The reactions themselves are tested in
+  tests/test_safety.py.
+- **lockstep and process faults**: in lockstep the emulator waits for the controller, so a
+  stall is invisible and a hog only slows the run (the real-time subset measures those). The
+  controller's wall-clock sync timeout is 2 s in lockstep cases (0.5 s, its default, where the
+  case kills the emulator: that row is that timeout); a run in which a cycle waited that long
+  anyway (a stalled host) is invalid and repeated.
+- **kill of the emulator**: the emulator is the drives and the plant here, so nothing judges
+  the drives or the vehicle after it; the bound is the controller's, in wall time.
+- **bring-up failed**: run with `--arming-timeout-s 1.0` (default 5 s; the same logic), on the
+  controller's clock from its first cycle.
+"""
+
+
+def row_map(runs: list[tuple[list[dict[str, Any]], dict[str, Any]]]) -> list[str]:
+    """Each row of the fault table of docs/safety.md, its cases (the quick one first), and the
+    result of each in the first run that has it."""
+    cases = load_matrix()
+    results: dict[str, dict[str, Any]] = {}
+    for rs, _ in runs:
+        for r in rs:
+            results.setdefault(r["case"], r)
+    rows = safety_rows((ROOT / "docs" / "safety.md").read_text(encoding="utf-8"))
+    lines = ["## The rows of docs/safety.md and their cases", "",
+             "Every row of the fault table is measured by the cases whose `row` names it "
+             "(etwrv/faults/default.toml; tests/test_safety_rows.py fails for a row without "
+             "one). The first case is the row's `--quick` case, the one tier 1 runs and checks "
+             "against the row's reaction and bound.", "",
+             "| row | quick case | result | other cases (failing ones marked) |",
+             "|---|---|---|---|"]
+    for row in rows:
+        key = row.split(" (")[0].strip()
+        mine = [c for c in cases if key in c.rows]
+        quick = [c for c in mine if c.quick]
+        others = [c for c in mine if not c.quick]
+
+        def verdict(name: str) -> str:
+            r = results.get(name)
+            return "not run" if r is None else "pass" if r["pass"] else "FAIL"
+
+        first = quick[0].name if quick else "**none**"
+        lines.append(
+            f"| {key} | {first} | {verdict(first) if quick else '—'} | "
+            + ", ".join(c.name + ("" if verdict(c.name) != "FAIL" else " (FAIL)")
+                        for c in others) + " |")
+    return lines
+
+
 def main(argv: list[str]) -> int:
     if not argv:
         print(__doc__, file=sys.stderr)
@@ -64,6 +131,7 @@ def main(argv: list[str]) -> int:
     parts = ["<!-- generated by tools/faults_doc.py; do not edit by hand -->", ""]
     for results, header in runs:
         parts.append(markdown(results, header))
+    parts += [*row_map(runs), "", LIMITS]
     (ROOT / "docs" / "faults-campaign.md").write_text("\n".join(parts), encoding="utf-8")
     safety = ROOT / "docs" / "safety.md"
     text = safety.read_text(encoding="utf-8")
