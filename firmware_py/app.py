@@ -115,7 +115,10 @@ class ControllerApp:
         self._latched_mono_s = math.inf
         self._start_mono_s = 0.0
         self.stop_requested = False
-        self.status_bits = FAULT_NONE  # per-cycle status bits (predicted, timing anomaly)
+        # Status bits of the cycles since the last CTRL_STATUS (predicted, timing anomaly,
+        # implausible, ...): OR-ed per cycle, cleared when sent, so that a one-cycle event is on
+        # the bus even though CTRL_STATUS goes out every 5th cycle.
+        self.status_bits = FAULT_NONE
         # Trace and latency (preallocated blocks).
         self._blocks: list[np.ndarray] = [np.zeros((_TRACE_CHUNK, len(TRACE_COLUMNS)))]
         self._row = 0
@@ -253,7 +256,7 @@ class ControllerApp:
         else:
             out.torque_left_nm = 0.0
             out.torque_right_nm = 0.0
-        self.status_bits = status
+        self.status_bits |= status  # held until CTRL_STATUS carries them (100 Hz, not every cycle)
         return law_torques
 
     def write(self, now: float, mono_s: float, cycle: int, law_torques: bool) -> None:
@@ -302,6 +305,7 @@ class ControllerApp:
             min(self.loop.stats.overruns, 255), self.step.pitch_rad, self.step.speed_m_s,
             self.tiltback.active,
         )
+        self.status_bits = FAULT_NONE  # sent: a one-cycle event is on the bus once
 
     def _record(self, mono_s: float, cycle: int) -> None:
         block = self._blocks[-1]

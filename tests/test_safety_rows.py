@@ -139,7 +139,7 @@ def test_quick_case_meets_its_row(row: str, quick_run: dict[str, dict[str, Any]]
     if case.bound_ms is not None:
         assert ref is not None, case.name
         if expect == "tiltback":
-            at = r["first_bit_t_s"].get("rider_warning")
+            at = r["first_bit_t_s"].get("tiltback")
         elif expect == "orderly_stop":  # the controller's cycles after the signal, its trace
             kill = next(e["mono_s"] for e in r["process_faults"] if e["event"] == "start")
             trace = read_table(Path(r["folder"]) / "controller_trace.csv")

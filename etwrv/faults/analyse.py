@@ -188,6 +188,8 @@ def bus_checks(folder: Path, nodes: tuple[int, int], lockstep: bool, release_sam
             if t >= end_t_s - 0.5 * dt_s:
                 continue  # the orderly stop at the end of the run
             bits = _bits(int(raw.get("FAULT_CODE", 0)))
+            if raw.get("TILTBACK"):  # a status bit of its own, beside FAULT_CODE
+                bits = [*bits, "tiltback"]
             if bits_from_t_s <= t < end_t_s - 2.5 * dt_s:  # not the sensors' end with the run
                 for name in bits:
                     out["first_bits"].setdefault(name, round(t, 4))
@@ -458,8 +460,8 @@ def verdict(case: Case, r: dict[str, Any], torque_cut: bool, onset: float) -> li
         reasons.append(f"no {case.bound_from} to count the bound from")
     elif bound is not None and ref is not None:
         if expect == "tiltback":
-            at = r["first_bit_t_s"].get("rider_warning")
-            what = "RIDER_WARNING"
+            at = r["first_bit_t_s"].get("tiltback")
+            what = "CTRL_STATUS.TILTBACK"
         elif expect == "orderly_stop":  # on the controller's clock: cycles after the signal
             n = r.get("signal_to_stop_cycles")
             at = None if n is None else ref + n * 0.002

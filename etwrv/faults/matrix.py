@@ -67,7 +67,7 @@ EXPECTATIONS: Mapping[str, str] = {
     "controlled_stop": "STOPPING (RIDER_LOST): keep balancing, ramp to 0, no torque cut",
     "balanced": "balanced, no torque cut",
     "degraded": "DEGRADED within the bound, no torque cut, balanced",
-    "tiltback": "tilt-back (RIDER_WARNING) within the bound, no torque cut, balanced",
+    "tiltback": "tilt-back (CTRL_STATUS.TILTBACK) within the bound, no torque cut, balanced",
     "torque_off": "SAFE or FAULT within the bound, drives IDLE",
     "fall_safe": "the vehicle falls; SAFE (FALL) within the bound of the fall, drives IDLE",
     "orderly_stop": "SAFE without a fault bit within the bound, drives IDLE, controller exit 0",
