@@ -54,7 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="axis watchdog: no Set_Input_Torque for this long -> IDLE [s]")
     p.add_argument("--lockstep-timeout-s", type=positive_float,
                    default=_cfg("lockstep_timeout_s"),
-                   help="lockstep: wait at most this long for the controller's cycle [s, wall]")
+                   help="lockstep: wait at most this long for the controller's cycle; after 3 "
+                        "misses in a row it steps on without it, a period per 2 ms [s, wall]")
     p.add_argument("--stand-timeout-s", type=positive_float, default=_cfg("stand_timeout_s"),
                    help="give up (exit 3) when the controller has not armed by then [s]")
     p.add_argument("--duration-s", type=positive_float, default=_cfg("duration_s"),

@@ -66,7 +66,11 @@ class EmulatorConfig:
     nodes: tuple[int, int] = (0, 1)
     directions: tuple[int, int] = (1, 1)
     watchdog_timeout_s: float = 0.1
-    lockstep_timeout_s: float = 0.5
+    # Wall time the emulator waits for the controller's cycle before stepping without it: long
+    # enough that a loaded host's stall of a process (0.5 s was exceeded at load 20 on the 2-core
+    # VM, and the run was no longer deterministic) does not change a lockstep run; after 3
+    # misses in a row it steps every stand_step_s, so a dead controller costs 3 waits once.
+    lockstep_timeout_s: float = 2.0
     stand_step_s: float = 0.002
     stand_timeout_s: float = 30.0
     duration_s: float | None = None

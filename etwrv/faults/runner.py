@@ -39,6 +39,7 @@ from etwrv.runners.busconfig import open_config_bus as _open_recorder_bus
 from etwrv.runners.controlconfig import write_controller_config as _controller_config
 from etwrv.runners.twoprocess import _finish, _stop
 from etwrv_can.ids import SIM_SYNC_ID
+from firmware_py.app_config import AppConfig
 from plant_emulator.faults import FaultSpec
 from plant_emulator.scenario import Scenario
 
@@ -159,7 +160,11 @@ def run_faulted(
                     break
                 time.sleep(0.05)
             if emu.returncode is not None and emu.returncode < 0:
-                time.sleep(1.0)  # the emulator was killed: let the controller react
+                # The emulator was killed: let the controller react (its sync timeout in
+                # lockstep, its sensor intervals in real time), then a second.
+                wait_s = (sync_timeout_s or AppConfig.sync_timeout_s) if mode == "lockstep" \
+                    else 0.0
+                time.sleep(wait_s + 1.0)
         finally:
             if procs is not None:
                 procs.stop()
