@@ -168,6 +168,7 @@ def test_whole_controller_cycle_leaves_the_interpreter_block_count_flat() -> Non
     assert app.safety.state == LifeState.RUNNING
 
 
+@pytest.mark.skipif(COMPILED, reason="compiled build: tracemalloc cannot attribute its blocks")
 def test_predicted_cycles_allocate_nothing_of_ours() -> None:
     """Every third IMU sample missing: the predictor's fill/learn paths and the FAULT_PREDICTED
     status run on most cycles, and still nothing of ours is left per cycle."""
