@@ -24,7 +24,7 @@ BENCH_VALUES: dict[str, dict[str, float | int]] = {
     "IMU_TX1": {"YAW_RATE": 1.5, "YAW_RATE_STAT": 0, "TEMPERATURE": 25, "AY": 0.01,
                 "MSG_CNT": 3, "AY_STAT": 0, "CRC": 0},
     "RIDER_CMD": {"SPEED_CMD": 1.0, "YAW_REF": 0.5, "ENABLE": 1, "ALIVE_CNT": 7, "CRC": 0},
-    "CTRL_STATUS": {"STATE": 2, "OVERRUN_CNT": 0, "CYCLE_CNT": 100, "FAULT_CODE": 0,
+    "CTRL_STATUS": {"STATE": 2, "OVERRUN_CNT": 0, "TILTBACK": 0, "CYCLE_CNT": 100, "FAULT_CODE": 0,
                     "EST_PITCH": 0.01, "EST_SPEED": 0.5},
 }
 
