@@ -41,6 +41,7 @@ from etwrv_can.codec import Codec
 from etwrv_can.ids import CTRL_STATUS_ID, LifeState
 from etwrv_can.link import DRIVE_TO_HOST
 from etwrv_can.odrive import AxisState, Cmd
+from plant_emulator.dynamics import PITCH_RAD, V_M_S, YAW_RAD
 from plant_emulator.fault_injector import FaultInjector
 from plant_emulator.faults import FaultSpec
 from plant_emulator.imu_tx import ImuTx
@@ -264,7 +265,7 @@ class EmulatorApp:
                 self.plan.speed_cmd.value_at(t), self.plan.yaw_ref.value_at(t), True))
         if self.config.send_truth and k % self._truth_every == 0:
             st = sim.vehicle.state
-            self._send(self.truth_tx.encode(st[2], st[1], st[4]))
+            self._send(self.truth_tx.encode(st[PITCH_RAD], st[V_M_S], st[YAW_RAD]))
         if inj is not None:
             inj.end_sample(time.monotonic())
         if self._lockstep:  # contract 1: every frame of sample k is out
