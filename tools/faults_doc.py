@@ -37,9 +37,9 @@ def section(runs: list[tuple[list[dict[str, Any]], dict[str, Any]]]) -> str:
              "by its cases, one of them in `--quick` (tier 1, tests/test_safety_rows.py, checks "
              "each row's reaction and bound); the row-to-case map with results is in "
              "[faults-campaign.md](faults-campaign.md#the-rows-of-docssafetymd-and-their-cases). "
-             "In lockstep the controller's wall-clock sync timeout is 2 s (0.5 s where the case "
-             "kills the emulator); a run in which a cycle still waited that long (a stalled "
-             "host) is invalid and repeated, not judged.",
+             "In lockstep the controller's wall-clock sync timeout is 2 s (its default, 5 s, "
+             "where the case kills the emulator: that row measures it); a run in which a cycle "
+             "still waited that long (a stalled host) is invalid and repeated, not judged.",
              ""]
     for results, header in runs:
         n_pass = sum(1 for r in results if r["pass"])
@@ -79,7 +79,7 @@ LIMITS = """## What these cases cannot show
   tests/test_safety.py.
 - **lockstep and process faults**: in lockstep the emulator waits for the controller, so a
   stall is invisible and a hog only slows the run (the real-time subset measures those). The
-  controller's wall-clock sync timeout is 2 s in lockstep cases (0.5 s, its default, where the
+  controller's wall-clock sync timeout is 2 s in lockstep cases (5 s, its default, where the
   case kills the emulator: that row is that timeout); a run in which a cycle waited that long
   anyway (a stalled host) is invalid and repeated.
 - **kill of the emulator**: the emulator is the drives and the plant here, so nothing judges
