@@ -88,17 +88,18 @@ def test_lockstep_sync_timeout_default_outlasts_a_stalled_host() -> None:
     assert app.loop.sync_timeout_s == 5.0
 
 
-def test_a_stop_in_lockstep_does_not_wait_for_the_sync_timeout() -> None:
-    """request_cycle() (an orderly stop under the sync trigger) runs the next cycle within
-    wait_interval_s of the loop's clock, not after sync_timeout_s, and is no sync timeout."""
+def _sync_loop(request_at_s: float | None) -> tuple[FixedStepLoop, list[float]]:
+    """A sync-trigger loop on its own clock (each wait runs out, nothing arrives after the first
+    sample); ``request_at_s``: when recv asks for a cycle as ControllerApp.request_stop does
+    from SIGTERM (None: never). Two cycles, then it stops."""
     clock_s = [0.0]
     cycles: list[float] = []
     ready = [True]  # the first sample is complete: its cycle runs, then nothing more arrives
 
     def recv(timeout: float) -> can.Message | None:
-        clock_s[0] += timeout  # the loop's clock (not wall time): each wait runs out
-        if clock_s[0] >= 1.0 and len(cycles) == 1:
-            loop.request_cycle()  # as ControllerApp.request_stop does from SIGTERM
+        clock_s[0] += timeout  # the loop's clock (not wall time)
+        if request_at_s is not None and clock_s[0] >= request_at_s and len(cycles) == 1:
+            loop.request_cycle()
         return None
 
     def on_cycle(now_s: float, cycle: int) -> None:
@@ -111,30 +112,20 @@ def test_a_stop_in_lockstep_does_not_wait_for_the_sync_timeout() -> None:
                          period_s=0.002, trigger=TRIGGER_SYNC, sample_ready=lambda: ready[0],
                          clock=lambda: clock_s[0], sync_timeout_s=5.0, freeze_gc=False)
     loop.run()
+    return loop, cycles
+
+
+def test_a_stop_in_lockstep_does_not_wait_for_the_sync_timeout() -> None:
+    """request_cycle() (an orderly stop under the sync trigger) runs the next cycle within
+    wait_interval_s of the loop's clock, not after sync_timeout_s, and is no sync timeout."""
+    loop, cycles = _sync_loop(1.0)
     assert len(cycles) == 2
     assert 1.0 <= cycles[1] <= 1.0 + loop.wait_interval_s + 1e-9
     assert loop.stats.sync_timeouts == 0
 
 
 def test_the_sync_timeout_still_fires_without_a_request() -> None:
-    clock_s = [0.0]
-    cycles: list[float] = []
-    ready = [True]
-
-    def recv(timeout: float) -> can.Message | None:
-        clock_s[0] += timeout
-        return None
-
-    def on_cycle(now_s: float, cycle: int) -> None:
-        cycles.append(now_s)
-        ready[0] = False
-        if cycle == 1:
-            loop.request_stop()
-
-    loop = FixedStepLoop(recv=recv, on_frame=lambda msg, t: None, on_cycle=on_cycle,
-                         period_s=0.002, trigger=TRIGGER_SYNC, sample_ready=lambda: ready[0],
-                         clock=lambda: clock_s[0], sync_timeout_s=5.0, freeze_gc=False)
-    loop.run()
+    loop, cycles = _sync_loop(None)
     assert len(cycles) == 2 and abs(cycles[1] - cycles[0] - 5.0) < 1e-6
     assert loop.stats.sync_timeouts == 1
 
