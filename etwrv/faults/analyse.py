@@ -470,6 +470,10 @@ def verdict(case: Case, r: dict[str, Any], torque_cut: bool, onset: float) -> li
             at = next((s["t_s"] for s in after if s["state"] in states and s["t_s"] >= ref - 1e-3),
                       None)
             what = "/".join(states)
+        elif expect == "watchdog_idle":  # the drives cut the torque, not the controller
+            idle = r["drives_idle_at_s"]
+            at = None if not idle or None in idle else max(idle)
+            what = "both drives IDLE"
         else:
             at = None if cut is None else cut["t_s"]
             what = "the torque cut"
