@@ -182,8 +182,9 @@ class ControllerApp:
         dt = self._cycle_dt(mono_s, cycle)
         now = self._now(mono_s)
         hw = self.hw
-        hw.read(now, cycle, self.sync and self.sync_lost)
-        if hw.imu_new:
+        lost = self.sync and self.sync_lost
+        hw.read(now, cycle, lost)
+        if hw.imu_new and not lost:  # a lost cycle's partial sample is not used
             self.last_sample_cycle = cycle
         law_torques = self.update(now, dt, cycle)
         self.write(now, mono_s, cycle, law_torques)

@@ -22,6 +22,7 @@ from etwrv_can.codec import Codec
 from etwrv_can.link import CTRL_STATUS_ID, controller_filters, emulator_filters
 from etwrv_can.odrive import Cmd
 from firmware_py.app import AppConfig, ControllerApp
+from firmware_py.app_stats import app_stats
 from firmware_py.safety import LifeState
 from plant_emulator.app import EmulatorApp, EmulatorConfig
 from plant_emulator.plant_sim import TRACE_COLUMNS
@@ -69,6 +70,22 @@ def test_sync_cycles_end_with_an_acknowledgement_until_the_law_has_run_once() ->
         assert ack is not None and ack[1] == (rig.k - 1) & 0xFFF
     assert rig.app.safety.latched
 
+
+
+def test_a_lost_cycles_partial_sample_is_not_the_last_sample() -> None:
+    """The SocketCAN tier once killed the emulator between a sample's IMU frames and the rest:
+    the sync-lost cycle read a new IMU frame and latched SAFE, and the stats said 0 cycles from
+    the last sample to the latch. A partial sample of a lost cycle is not used (every age is
+    infinite), so the last sample is the cycle before."""
+    rig = Rig(trigger="sync")
+    rig.run(200)
+    assert rig.app.safety.state == LifeState.RUNNING
+    rig.enc_on = False  # IMU frames still arrive; the sample never completes
+    rig.cycle()
+    stats = app_stats(rig.app)
+    assert rig.app.safety.latched and rig.app.hw.imu_new
+    assert stats["latched_cycle"] == rig.k - 1
+    assert stats["cycles_from_last_sample_to_latched"] == 1
 
 def test_timer_cycles_send_status_at_its_rate_only() -> None:
     rig = Rig(trigger="timer")
