@@ -84,7 +84,8 @@ class ControllerApp:
         self.left, self.right, self.imu, self.rider = hw.left, hw.right, hw.imu, hw.rider
         self.out = TorqueOutput()
         self.step = make_control_step(config.control, config.controller, config.backend)
-        self.safety = SafetyMonitor(config.safety, self.period_s)
+        self.safety = SafetyMonitor(config.safety, self.period_s,
+                                    config.control.fall_limit_rad)
         self.torque_limit_nm = config.control.torque_limit_nm  # the owner (AppConfig)
         self._status_every = max(1, round(config.rate_hz / config.status_rate_hz))
         self.loop = FixedStepLoop(

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Final
@@ -57,8 +56,7 @@ class AppConfig:
     trigger: Trigger = Trigger.TIMER
     controller: Controller = Controller.FWNN
     backend: Backend = Backend.FLOAT  # control-step arithmetic (FIXED: the Q-format twin)
-    # The limits (torque, fall) are ControlConfig's; __post_init__ copies them into the
-    # SafetyConfig (whose own limit fields must be left at their defaults or agree).
+    # The limits (torque, fall) are ControlConfig's only; the safety monitor is given them.
     control: ControlConfig = field(default_factory=ControlConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     tiltback: TiltBackConfig = field(default_factory=TiltBackConfig)
@@ -103,7 +101,6 @@ class AppConfig:
             if value not in tuple(enum):
                 raise ValueError(f"{name} must be one of {', '.join(enum)}, got {value!r}")
             object.__setattr__(self, name, enum(value))
-        self._own_limits()
         if not (0.0 < self.status_rate_hz <= self.rate_hz):
             raise ValueError("status_rate_hz must be in (0, rate_hz]")
         if self.left_node == self.right_node or not (
@@ -113,18 +110,3 @@ class AppConfig:
         if not 0.01 <= self.flush_interval_s <= 3600.0:
             raise ValueError(f"flush_interval_s must be in [0.01, 3600], got "
                              f"{self.flush_interval_s!r}")
-
-    def _own_limits(self) -> None:
-        """SafetyConfig's torque and fall limits are ControlConfig's (one owner): copied in; a
-        SafetyConfig limit set to another value than its default and ControlConfig's is
-        refused, naming both."""
-        safety, control, default = self.safety, self.control, SafetyConfig()
-        for name in ("torque_limit_nm", "fall_limit_rad"):
-            given, owner = getattr(safety, name), getattr(control, name)
-            if given not in (owner, getattr(default, name)):
-                raise ValueError(f"SafetyConfig.{name} = {given!r} disagrees with "
-                                 f"ControlConfig.{name} = {owner!r}: the limits are "
-                                 "ControlConfig's; set them there")
-        object.__setattr__(self, "safety", dataclasses.replace(
-            safety, torque_limit_nm=control.torque_limit_nm,
-            fall_limit_rad=control.fall_limit_rad))

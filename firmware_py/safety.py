@@ -65,8 +65,6 @@ class SafetyConfig:
     # IMU errors (CRC, DLC, status, range): a leaky bucket; a 10-frame burst fits, then DEGRADED.
     imu_error_budget: float = 20.0
     imu_error_leak_per_cycle: float = 0.1
-    fall_limit_rad: float = math.radians(30.0)
-    torque_limit_nm: float = 50.0
     stop_decel_m_s2: float = 0.5
     # Standstill: |v| below this (the speed estimate low-passed with the next field) with the
     # speed command at 0. The rider's disable acts only there (docs/safety.md: 0.05 m/s).
@@ -89,8 +87,6 @@ class SafetyConfig:
             ("encoder_ride_through_s", 0.0 < self.encoder_ride_through_s < 10.0),
             ("imu_error_budget", self.imu_error_budget >= 0.0),
             ("imu_error_leak_per_cycle", self.imu_error_leak_per_cycle >= 0.0),
-            ("fall_limit_rad", 0.0 < self.fall_limit_rad < math.pi / 2),
-            ("torque_limit_nm", 0.0 < self.torque_limit_nm < 1e4),
             ("stop_decel_m_s2", 0.0 < self.stop_decel_m_s2 < 100.0),
             ("standstill_speed_m_s", 0.0 < self.standstill_speed_m_s < 10.0),
             ("standstill_time_constant_s", 0.0 <= self.standstill_time_constant_s < 10.0),
@@ -126,10 +122,13 @@ class SafetyMonitor:
     that took the torque away (or, in DEGRADED, that degraded the ride).
     """
 
-    def __init__(self, config: SafetyConfig, period_s: float) -> None:
+    def __init__(self, config: SafetyConfig, period_s: float, fall_limit_rad: float) -> None:
         if not (0.0 < period_s < 10.0):
             raise ValueError(f"period_s must be in (0, 10) s, got {period_s!r}")
+        if not (0.0 < fall_limit_rad < math.pi / 2):  # NaN fails too
+            raise ValueError(f"fall_limit_rad must be in (0, pi/2), got {fall_limit_rad!r}")
         self.config = config
+        self.fall_limit_rad = float(fall_limit_rad)  # ControlConfig's (the limits' one owner)
         self.period_s = float(period_s)
         self.state = LifeState.INIT
         self.fault = FAULT_NONE
@@ -264,7 +263,7 @@ class SafetyMonitor:
             bits |= FAULT_IMU_TIMEOUT | FAULT_ENCODER_TIMEOUT  # nothing left to balance on
         if not meas.all_finite() or not math.isfinite(pitch_rad):
             bits |= FAULT_NONFINITE_INPUT
-        elif abs(pitch_rad) > config.fall_limit_rad:
+        elif abs(pitch_rad) > self.fall_limit_rad:
             bits |= FAULT_FALL
         if bits:
             self.trip(bits, cycle)

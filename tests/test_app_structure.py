@@ -152,6 +152,7 @@ def test_selectors_are_strenums_of_their_owners() -> None:
 
 
 def test_control_config_owns_the_limits() -> None:
+    import dataclasses
     import math
 
     import pytest
@@ -160,13 +161,11 @@ def test_control_config_owns_the_limits() -> None:
     from firmware_py.safety import SafetyConfig
 
     control = ControlConfig(torque_limit_nm=30.0, fall_limit_rad=math.radians(20.0))
-    cfg = AppConfig(control=control)
-    assert cfg.safety.torque_limit_nm == 30.0
-    assert cfg.safety.fall_limit_rad == control.fall_limit_rad
-    app = ControllerApp(ListIO(), cfg)
+    app = ControllerApp(ListIO(), AppConfig(control=control))
     assert app.torque_limit_nm == 30.0
-    assert app.safety.config.fall_limit_rad == control.fall_limit_rad
-    with pytest.raises(ValueError, match=r"SafetyConfig.torque_limit_nm = 20.0 .*ControlConfig"):
-        AppConfig(control=control, safety=SafetyConfig(torque_limit_nm=20.0))
-    agreeing = AppConfig(control=control, safety=SafetyConfig(torque_limit_nm=30.0))
-    assert agreeing.safety.torque_limit_nm == 30.0
+    assert app.safety.fall_limit_rad == control.fall_limit_rad
+    # SafetyConfig has no limit of its own to disagree with.
+    fields = {f.name for f in dataclasses.fields(SafetyConfig)}
+    assert not fields & {"torque_limit_nm", "fall_limit_rad"}
+    with pytest.raises(TypeError):
+        SafetyConfig(torque_limit_nm=20.0)  # type: ignore[call-arg]

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from firmware_py.control.config import ControlConfig
 from firmware_py.safety import LifeState, SafetyConfig, SafetyMonitor, saturate_torque_nm
 from firmware_py.signals import (
     FAULT_DRIVE_ERROR,
@@ -28,10 +29,11 @@ from firmware_py.signals import (
 )
 
 PERIOD_S = 0.002
+LIMITS = ControlConfig()  # the limits' owner
 
 
 def running_monitor(config: SafetyConfig | None = None) -> SafetyMonitor:
-    mon = SafetyMonitor(config or SafetyConfig(), PERIOD_S)
+    mon = SafetyMonitor(config or SafetyConfig(), PERIOD_S, LIMITS.fall_limit_rad)
     mon.begin_arming(0.0, 0)
     mon.armed(1)
     assert mon.state == LifeState.RUNNING
@@ -57,7 +59,7 @@ def healthy(mon: SafetyMonitor, cycle: int, **over: object) -> LifeState:
 
 
 def test_life_cycle_init_arming_running() -> None:
-    mon = SafetyMonitor(SafetyConfig(), PERIOD_S)
+    mon = SafetyMonitor(SafetyConfig(), PERIOD_S, LIMITS.fall_limit_rad)
     assert mon.state == LifeState.INIT and not mon.torque_allowed
     assert healthy(mon, 0) == LifeState.INIT  # nothing happens before arming
     mon.begin_arming(1.0, 0)
@@ -69,7 +71,7 @@ def test_life_cycle_init_arming_running() -> None:
 
 
 def test_arming_timeout_is_a_fault() -> None:
-    mon = SafetyMonitor(SafetyConfig(arming_timeout_s=1.0), PERIOD_S)
+    mon = SafetyMonitor(SafetyConfig(arming_timeout_s=1.0), PERIOD_S, LIMITS.fall_limit_rad)
     mon.begin_arming(10.0, 0)
     mon.check_arming(10.9, 5)
     assert mon.state == LifeState.ARMING
@@ -78,7 +80,7 @@ def test_arming_timeout_is_a_fault() -> None:
 
 
 def test_drive_error_while_arming_is_a_fault() -> None:
-    mon = SafetyMonitor(SafetyConfig(), PERIOD_S)
+    mon = SafetyMonitor(SafetyConfig(), PERIOD_S, LIMITS.fall_limit_rad)
     mon.begin_arming(0.0, 0)
     assert healthy(mon, 3, drive_faults=FAULT_DRIVE_ERROR) == LifeState.FAULT
     assert mon.cause == FAULT_DRIVE_ERROR
@@ -249,9 +251,9 @@ def test_bad_config_names_the_field() -> None:
     with pytest.raises(ValueError, match="imu_ride_through_s"):
         SafetyConfig(imu_ride_through_s=0.0)
     with pytest.raises(ValueError, match="fall_limit_rad"):
-        SafetyConfig(fall_limit_rad=math.nan)
+        SafetyMonitor(SafetyConfig(), PERIOD_S, math.nan)
     with pytest.raises(ValueError, match="period_s"):
-        SafetyMonitor(SafetyConfig(), 0.0)
+        SafetyMonitor(SafetyConfig(), 0.0, LIMITS.fall_limit_rad)
 
 
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
@@ -305,8 +307,8 @@ def test_fuzzed_inputs_give_a_defined_state_and_finite_command(
     assert (state == LifeState.DEGRADED) == (must_degrade and not must_trip)
     # Torque a control step might produce from garbage is still clamped before encoding.
     for torque in values:
-        out = saturate_torque_nm(torque, mon.config.torque_limit_nm)
-        assert math.isfinite(out) and abs(out) <= mon.config.torque_limit_nm
+        out = saturate_torque_nm(torque, LIMITS.torque_limit_nm)
+        assert math.isfinite(out) and abs(out) <= LIMITS.torque_limit_nm
 
 
 def test_standstill_is_judged_on_the_filtered_speed() -> None:
