@@ -187,3 +187,52 @@ def test_torque_off_is_judged_on_the_cut_not_the_first_state_change() -> None:
     assert any("heartbeat_lost" in reason for reason in verdict(case, unfelt, True, 3.01))
     never = _torque_off_result([("RUNNING", 0.0), ("DEGRADED", 3.208)])
     assert any("no SAFE/FAULT" in reason for reason in verdict(case, never, False, 3.01))
+
+
+def _trace(folder: Path, speed_error_m_s: float, end_s: float = 6.0) -> None:
+    """An emulator trace riding at 0.8 m/s with a square-wave speed error of the given size
+    (its RMS is that size) and a 2° pitch."""
+    folder.mkdir()
+    lines = ["t_s,speed_cmd_m_s,speed_m_s,pitch_rad"]
+    for k in range(round(end_s / 0.002) + 1):
+        err = speed_error_m_s if k % 2 else -speed_error_m_s
+        lines.append(f"{k * 0.002:.3f},0.8,{0.8 + err},0.0349")
+    (folder / "emulator_trace.csv").write_text("\n".join(lines) + "\n")
+
+
+def test_speed_rms_is_judged_against_the_no_fault_case(tmp_path: Path) -> None:
+    """The loss and jitter bar: the RMS speed error after the onset at most 1.5x the no-fault
+    case's over the same window, from the plant traces of both; a too short baseline fails."""
+    from etwrv.faults.analyse import apply_baselines, speed_rms_error_m_s
+
+    cases = {c.name: c for c in load_matrix()}
+    assert cases["loss-imu-20pct-riding"].speed_rms_ratio == 1.5
+    assert cases["jitter-imu-3ms-riding"].speed_rms_ratio == 1.5
+    _trace(tmp_path / "base", 0.02)
+    _trace(tmp_path / "short", 0.02, end_s=4.0)
+    for name, err in (("ok", 0.029), ("bad", 0.031)):
+        _trace(tmp_path / name, err)
+    assert speed_rms_error_m_s(read_table(tmp_path / "ok" / "emulator_trace.csv"), 3.0,
+                               6.0) == pytest.approx(0.029)
+
+    def result(name: str, ratio: float | None = 1.5) -> dict[str, object]:
+        err = 0.029 if name == "ok" else 0.031
+        return {"case": name, "kind": "loss", "riding": True, "pitch_margin_deg": None,
+                "speed_rms_ratio": ratio, "max_abs_pitch_after_onset_deg": 2.0,
+                "speed_rms_error_after_onset_m_s": err, "onset_s": 3.01, "duration_s": 6.0,
+                "reasons": [], "pass": True, "folder": str(tmp_path / name)}
+
+    base = {"case": "none-riding", "kind": "none", "riding": True, "folder": str(tmp_path / "base")}
+    ok, bad, unjudged = result("ok"), result("bad"), result("bad", ratio=None)
+    apply_baselines([base, ok, bad, unjudged])
+    assert ok["pass"] and ok["speed_rms_vs_baseline"] == pytest.approx(1.45)
+    assert ok["baseline_speed_rms_error_m_s"] == pytest.approx(0.02)
+    assert not bad["pass"] and "at most 1.5x" in str(bad["reasons"])
+    assert unjudged["pass"] and not unjudged["reasons"]
+    short = {**base, "folder": str(tmp_path / "short")}
+    again = result("ok")
+    apply_baselines([short, again])
+    assert not again["pass"] and "does not cover" in str(again["reasons"])
+    alone = result("ok")
+    apply_baselines([alone])
+    assert not alone["pass"] and "compare the speed" in str(alone["reasons"])

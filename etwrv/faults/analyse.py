@@ -206,7 +206,7 @@ def plant_outcome(emu: dict[str, np.ndarray] | None, onset_s: float,
     """Balanced or fell, max |pitch|, distance from the onset to standstill, final speed."""
     if emu is None or not len(emu["t_s"]):
         return {"balanced": None, "max_abs_pitch_deg": None, "final_speed_m_s": None,
-                "max_abs_pitch_after_onset_deg": None,
+                "max_abs_pitch_after_onset_deg": None, "speed_rms_error_after_onset_m_s": None,
                 "distance_to_standstill_m": None, "fell_at_s": None}
     t, v = emu["t_s"], emu["speed_m_s"]
     pitch_deg = np.degrees(np.abs(emu["pitch_rad"]))
@@ -222,6 +222,7 @@ def plant_outcome(emu: dict[str, np.ndarray] | None, onset_s: float,
             distance = round(float(np.sum(np.abs(va[: moving[-1] + 1])) * dt_s), 3)
     after = pitch_deg[t >= onset_s - 0.5 * dt_s]
     return {
+        "speed_rms_error_after_onset_m_s": speed_rms_error_m_s(emu, onset_s, duration_s),
         "balanced": bool(reached and not fell.size),
         "max_abs_pitch_deg": round(float(np.nanmax(pitch_deg)), 3),
         "max_abs_pitch_after_onset_deg": round(float(np.nanmax(after)), 3) if after.size
@@ -230,6 +231,18 @@ def plant_outcome(emu: dict[str, np.ndarray] | None, onset_s: float,
         "distance_to_standstill_m": distance,
         "fell_at_s": round(float(t[fell[0]]), 4) if fell.size else None,
     }
+
+
+def speed_rms_error_m_s(emu: dict[str, np.ndarray], from_s: float,
+                       to_s: float) -> float | None:
+    """RMS of the plant's speed minus the rider's command over [from_s, to_s] (the trace's
+    samples within 1 ms of the window); None when no sample falls in it."""
+    t = emu["t_s"]
+    window = (t >= from_s - 1e-3) & (t <= to_s + 1e-3)
+    if not window.any():
+        return None
+    err = emu["speed_m_s"][window] - emu["speed_cmd_m_s"][window]
+    return round(float(np.sqrt(np.mean(err * err))), 5)
 
 
 def host_stalls(folder: Path, emu: dict[str, np.ndarray] | None, info: dict[str, Any]) -> int:
@@ -336,7 +349,8 @@ def analyse_case(case: Case, mode: str, folder: Path, info: dict[str, Any]) -> d
         "expect": case.lockstep_expect if mode == "lockstep" and case.lockstep_expect
         else case.expect, "row": case.row, "bound_ms": case.bound_ms,
         "bound_from": case.bound_from, "note": case.note,
-        "pitch_margin_deg": case.pitch_margin_deg, "mode": mode, "onset_s": onset,
+        "pitch_margin_deg": case.pitch_margin_deg, "speed_rms_ratio": case.speed_rms_ratio,
+        "mode": mode, "onset_s": onset,
         "planned_onset_s": case.onset_s, "last_fault_start_s": max(starts) if starts else None,
         "fault_end_s": max(ends) if ends else None,
         "duration_s": case.duration_s, "states": states, "state_source": source,
@@ -344,7 +358,8 @@ def analyse_case(case: Case, mode: str, folder: Path, info: dict[str, Any]) -> d
         "fault_bits_after_onset": sorted(first_bits), "first_bit_t_s": first_bits,
         "torque_cut_at_s": min(cut_at + idle_at) if torque_cut else None, "drives_idle_at_s": idle,
         **{k: outcome[k] for k in ("final_speed_m_s", "distance_to_standstill_m", "fell_at_s",
-                                   "max_abs_pitch_after_onset_deg")},
+                                   "max_abs_pitch_after_onset_deg",
+                                   "speed_rms_error_after_onset_m_s")},
         "bus": {k: v for k, v in bus.items() if k != "states"}, "bus_states": bus["states"],
         "flood_frames_sent": sum(int(f.get("frames_affected", 0)) for f in flood),
         "controller_exit_early": info.get("controller_exit_early"),
@@ -497,19 +512,23 @@ def verdict(case: Case, r: dict[str, Any], torque_cut: bool, onset: float) -> li
 
 
 def apply_baselines(results: list[dict[str, Any]]) -> None:
-    """Cases with pitch_margin_deg: max |pitch| from the onset to the case's end within the
-    margin of the no-fault case's (same riding) over the same window; the release transient
-    before the onset is the same in both and is not compared. A case failing it gets the
+    """Cases compared with the no-fault case of the same riding over the same window (onset to
+    the case's end; the release transient before the onset is the same in both): with
+    pitch_margin_deg, max |pitch| within that margin of the baseline's; with speed_rms_ratio,
+    the RMS speed error at most that times the baseline's. A case failing either gets the
     reason and pass False; a missing or too short baseline is a reason too."""
     base = {r["riding"]: r for r in results if r["kind"] == "none"}
     traces: dict[bool, dict[str, np.ndarray] | None] = {}
     for r in results:
-        margin = r.get("pitch_margin_deg")
-        if margin is None or r.get("max_abs_pitch_after_onset_deg") is None:
+        margin, ratio = r.get("pitch_margin_deg"), r.get("speed_rms_ratio")
+        if margin is None and ratio is None:
             continue
+        if r.get("max_abs_pitch_after_onset_deg") is None:
+            continue  # no plant trace of the case: its own verdict says so
+        what = "pitch" if ratio is None else "pitch and speed" if margin is not None else "speed"
         ref = base.get(r["riding"])
         if ref is None:
-            r["reasons"].append("no no-fault case in this run to compare the pitch with")
+            r["reasons"].append(f"no no-fault case in this run to compare the {what} with")
             r["pass"] = False
             continue
         if r["riding"] not in traces:
@@ -522,9 +541,22 @@ def apply_baselines(results: list[dict[str, Any]]) -> None:
                                 f"{r['onset_s']:g}-{r['duration_s']:g} s")
             r["pass"] = False
             continue
-        base_deg = round(float(np.degrees(np.abs(emu["pitch_rad"][window])).max()), 3)
-        r["baseline_max_abs_pitch_deg"] = base_deg
-        if abs(r["max_abs_pitch_after_onset_deg"] - base_deg) > margin:
-            r["reasons"].append(f"max |pitch| after the onset {r['max_abs_pitch_after_onset_deg']}"
-                                f"° vs {base_deg}° without the fault (margin {margin:g}°)")
-            r["pass"] = False
+        if margin is not None:
+            base_deg = round(float(np.degrees(np.abs(emu["pitch_rad"][window])).max()), 3)
+            r["baseline_max_abs_pitch_deg"] = base_deg
+            if abs(r["max_abs_pitch_after_onset_deg"] - base_deg) > margin:
+                r["reasons"].append(
+                    f"max |pitch| after the onset {r['max_abs_pitch_after_onset_deg']}° vs "
+                    f"{base_deg}° without the fault (margin {margin:g}°)")
+                r["pass"] = False
+        if ratio is not None:
+            base_rms = speed_rms_error_m_s(emu, r["onset_s"], r["duration_s"])
+            rms = r.get("speed_rms_error_after_onset_m_s")
+            r["baseline_speed_rms_error_m_s"] = base_rms
+            r["speed_rms_vs_baseline"] = (None if rms is None or not base_rms
+                                          else round(rms / base_rms, 3))
+            if rms is None or base_rms is None or rms > ratio * base_rms:
+                r["reasons"].append(
+                    f"RMS speed error after the onset {rms} m/s vs {base_rms} m/s without the "
+                    f"fault (at most {ratio:g}x)")
+                r["pass"] = False

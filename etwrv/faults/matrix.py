@@ -33,6 +33,8 @@ File layout::
                              # the onset (a second event of the same case)
     pitch_margin_deg = 1.0   # max |pitch| from the onset within this of the no-fault case's
                              # over the same window
+    speed_rms_ratio = 1.5    # the RMS speed error (plant speed - rider's command) from the
+                             # onset at most this times the no-fault case's over the same window
     quick = [10]             # magnitudes in --quick (true: all; default: none)
     quick_riding = true      # only the riding (false: standing) variant in --quick
     note = "..."             # what the case cannot show (in faults.json)
@@ -75,9 +77,9 @@ EXPECTATIONS: Mapping[str, str] = {
 }
 BOUND_FROM = ("onset", "fall", "last", "start")
 _CASE_KEYS = ("kind", "target", "magnitudes", "riding", "duration_s", "params", "expect", "row",
-              "bound_ms", "pitch_margin_deg", "quick", "after_s", "lockstep_expect", "bound_from",
-              "states", "bits", "no_bits", "saturates", "extra", "note",
-              "quick_riding", "controller_args", "emulator_args")
+              "bound_ms", "pitch_margin_deg", "speed_rms_ratio", "quick", "after_s",
+              "lockstep_expect", "bound_from", "states", "bits", "no_bits", "saturates", "extra",
+              "note", "quick_riding", "controller_args", "emulator_args")
 _UNIT_TAG = {"ms": "ms", "percent": "pct", "frames": "frames", "frames/s": "per_s",
              "N.m": "Nm", "kg": "kg", "s": "s", "": ""}
 
@@ -117,6 +119,7 @@ class Case:
     rows: tuple[str, ...] = ()  # the fault-table rows it measures (``row`` joins them)
     controller_args: tuple[str, ...] = ()  # more options of python -m firmware_py
     emulator_args: tuple[str, ...] = ()  # more options of python -m plant_emulator
+    speed_rms_ratio: float | None = None  # RMS speed error within this x the no-fault case's
 
     @property
     def fault_end_s(self) -> float | None:
@@ -258,12 +261,23 @@ def parse_matrix(data: Mapping[str, Any], source: str = "") -> tuple[Case, ...]:
                     note=str(table.get("note", "")),
                     controller_args=_names(table, "controller_args", f"{where0}{where}"),
                     emulator_args=_names(table, "emulator_args", f"{where0}{where}"),
+                    speed_rms_ratio=_positive(table, "speed_rms_ratio", f"{where0}{where}"),
                 ))
     names = [c.name for c in cases]
     dup = {n for n in names if names.count(n) > 1}
     if dup:
         raise MatrixError(f"{where0}case: two cases named {sorted(dup)[0]!r}")
     return tuple(cases)
+
+
+def _positive(table: Mapping[str, Any], key: str, where: str) -> float | None:
+    """An optional positive number (None when absent)."""
+    if key not in table:
+        return None
+    value = table[key]
+    if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0.0:
+        raise MatrixError(f"{where}.{key}: must be a positive number (got {value!r})")
+    return float(value)
 
 
 def _names(table: Mapping[str, Any], key: str, where: str) -> tuple[str, ...]:
