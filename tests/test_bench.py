@@ -36,6 +36,8 @@ KEYS: dict[str, Any] = {
     "realtime": {"rate_hz": None, "deadline_miss_rate": None,
                  "jitter_us": {"p50", "p99", "p999"}, "latency_us": {"p50", "p99"},
                  "sample_trigger_latency_us": {"p50", "p99"},
+                 "sample_trigger_split_us": {"bus": {"p50", "p99"}, "ours": {"p50", "p99"}},
+                 "receive_floor_us": {"p50", "p99"},
                  "naive_jitter_us": {"p50", "p99", "p999"}},
     "bus_load": {"500k", "1M"},
 }
@@ -88,8 +90,13 @@ def test_bench_json_shape_and_sanity() -> None:
     for key in ("jitter_us", "naive_jitter_us"):
         j = rt[key]
         assert 0.0 <= j["p50"] <= j["p99"] <= j["p999"]
-    for key in ("latency_us", "sample_trigger_latency_us"):
-        assert 0.0 < rt[key]["p50"] <= rt[key]["p99"]
+    for lat in (rt["latency_us"], rt["sample_trigger_latency_us"], rt["receive_floor_us"],
+                rt["sample_trigger_split_us"]["bus"], rt["sample_trigger_split_us"]["ours"]):
+        assert 0.0 < lat["p50"] <= lat["p99"]
+    # The split adds up: each part's median is at most the whole's p99.
+    whole = rt["sample_trigger_latency_us"]
+    for part in rt["sample_trigger_split_us"].values():
+        assert part["p50"] <= whole["p99"]
     assert 0.0 < result["bus_load"]["1M"] < result["bus_load"]["500k"]
     assert result["bus_load"]["500k"] == pytest.approx(2 * result["bus_load"]["1M"])
 

@@ -72,6 +72,12 @@ TARGETS: tuple[tuple[str, Getter, Callable[[Any], str], str, Callable[[float], b
      lambda x: f"{x:.3f}", "≥ 0.667 (echo ≤ 1.5× lockstep)", lambda x: x >= 1 / 1.5),
     ("real time 500 Hz, deadline misses", lambda b: _get(b, "realtime", "deadline_miss_rate"),
      lambda x: _pct(x, 3), "≤ 0.1 %", lambda x: x <= 0.001),
+    ("sensor→torque p99, sample trigger", lambda b: _get(b, "realtime",
+                                                         "sample_trigger_latency_us", "p99"),
+     lambda x: f"{_us(x)} µs", "≤ 500 µs", lambda x: x <= 500.0),
+    ("  of it ours (TX3 in our code → both torques sent), p99",
+     lambda b: _get(b, "realtime", "sample_trigger_split_us", "ours", "p99"),
+     lambda x: f"{_us(x)} µs", "≤ 500 µs", lambda x: x <= 500.0),
     ("bus load at 1 Mbit/s, worst-case stuffing", lambda b: _get(b, "bus_load", "1M"),
      lambda x: _pct(x, 1), "≤ 50 %", lambda x: x <= 0.50),
 )
@@ -200,8 +206,9 @@ def tables(all_runs: Sequence[tuple[str, dict[str, Any]]]) -> list[str]:
               _row(["run (UTC)", "lockstep fig4 cycles/s (× real time)", "lockstep / echo",
                     "deadline misses", "jitter p50 / p99 / p99.9 µs (naive loop)",
                     "sensor→torque µs p50 / p99, timer trigger",
-                    "sensor→torque µs p50 / p99, sample trigger", "bus load 1 Mbit/s"]),
-              "|" + "---|" * 8]
+                    "sensor→torque µs p50 / p99, sample trigger",
+                    "of it: bus / ours p99 µs (receive floor p50 / p99)", "bus load 1 Mbit/s"]),
+              "|" + "---|" * 9]
     for _, run in all_runs:
         b = run["bench"]
         lock, rt = b.get("lockstep", {}), b.get("realtime", {})
@@ -217,8 +224,19 @@ def tables(all_runs: Sequence[tuple[str, dict[str, Any]]]) -> list[str]:
             _pair(_get(rt, "latency_us", "p50"), _get(rt, "latency_us", "p99")),
             _pair(_get(rt, "sample_trigger_latency_us", "p50"),
                   _get(rt, "sample_trigger_latency_us", "p99")),
+            _split(rt),
             _pct(_get(b, "bus_load", "1M"), 1)]))
     return lines
+
+
+def _split(rt: dict[str, Any]) -> str:
+    """The sample-triggered latency's two parts (p99) and the receive-only baseline."""
+    bus = _get(rt, "sample_trigger_split_us", "bus", "p99")
+    ours = _get(rt, "sample_trigger_split_us", "ours", "p99")
+    if bus is None and ours is None:
+        return "— (not in this run)"
+    floor = _pair(_get(rt, "receive_floor_us", "p50"), _get(rt, "receive_floor_us", "p99"))
+    return f"{_pair(bus, ours)} ({floor})"
 
 
 def targets(all_runs: Sequence[tuple[str, dict[str, Any]]]) -> list[str]:

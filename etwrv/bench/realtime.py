@@ -22,6 +22,14 @@ sent (p50/p99, µs; from the kernel's receive timestamp of TX3 to the wall clock
 second send, so a loop that reads its socket late pays for it; includes the wait for the next
 deadline, up to one period, since the publisher's clock is not the loop's).
 
+The sample-triggered latency is split where the frame reaches our code: **bus** = kernel
+timestamp of TX3 → python-can's ``recv`` handing it over (the OS wake-up, the frames queued
+before it, python-can's own unpacking: the bus adapter's share, ours only in that our loop
+was busy), **ours** = that → both torque frames sent (decode, the cycle, encode, two sends).
+The baseline run in the same command is the **receive floor**: a loop that only receives
+(python-can ``recv``, the same real-time set-up, no decoding, no cycle, no sends) the same
+publisher for a third of the duration, the bus share with no control work at all.
+
 Runs in its own process (``python -m etwrv.bench.realtime --duration-s S``; last stdout line
 JSON) so that SCHED_FIFO and mlockall never leak into the caller.
 """
@@ -74,15 +82,20 @@ class BenchCycle:
         self.n = 0
         self.n_latency = 0
         self.sample_s = -1.0
+        self.rx_s = -1.0  # wall clock when TX3 reached on_frame (split: bus | ours)
+        self.bus_part = [0.0] * max_cycles
+        self.our_part = [0.0] * max_cycles
         self.max_cycles = max_cycles
 
     def on_frame(self, msg: can.Message, now_s: float) -> None:
         """Decode a sensor frame; TX3 completes (and timestamps) a sample."""
+        rx_s = time.time()
         fc = self.by_id.get(msg.arbitration_id)
         if fc is not None and fc.decode(msg.data) and msg.arbitration_id == IMU_TX3_ID:
             # The kernel's receive timestamp (wall clock): the same for both loops, however
             # late a loop gets round to reading its socket.
             self.sample_s = float(msg.timestamp)
+            self.rx_s = rx_s
 
     def on_cycle(self, now_s: float, cycle: int) -> None:
         """One control cycle: newest sample → step → two torque frames on the bus."""
@@ -109,7 +122,10 @@ class BenchCycle:
         if self.sample_s >= 0.0:
             k = self.n_latency
             if k < self.max_cycles:
-                self.latency[k] = time.time() - self.sample_s
+                sent_s = time.time()
+                self.latency[k] = sent_s - self.sample_s
+                self.bus_part[k] = self.rx_s - self.sample_s
+                self.our_part[k] = sent_s - self.rx_s
                 self.n_latency = k + 1
             self.sample_s = -1.0
 
@@ -122,12 +138,35 @@ class BenchCycle:
         return {"p50": float(np.percentile(dev, 50)), "p99": float(np.percentile(dev, 99)),
                 "p999": float(np.percentile(dev, 99.9))}
 
-    def latency_us(self) -> dict[str, float]:
-        """Sensor-to-torque latency percentiles (µs)."""
-        lat = np.asarray(self.latency[: self.n_latency]) * 1e6
-        if lat.size == 0:
-            return {"p50": math.nan, "p99": math.nan}
-        return {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99))}
+    def latency_us(self, part: str = "latency") -> dict[str, float]:
+        """Sensor-to-torque latency percentiles (µs): the whole (``latency``), or its
+        ``bus_part`` (kernel → our on_frame) or ``our_part`` (on_frame → both sent)."""
+        return _percentiles_us(getattr(self, part)[: self.n_latency])
+
+
+def _percentiles_us(values_s: list[float]) -> dict[str, float]:
+    lat = np.asarray(values_s) * 1e6
+    if lat.size == 0:
+        return {"p50": math.nan, "p99": math.nan}
+    return {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99))}
+
+
+def _run_receive_floor(bus: can.BusABC, duration_s: float, max_frames: int) -> dict[str, float]:
+    """The baseline: only receive the publisher's frames (no decode, no cycle, no send); TX3's
+    kernel timestamp → python-can's recv returning it."""
+    delays = [0.0] * max_frames
+    n = 0
+    clock = time.monotonic
+    end = clock() + duration_s
+    while n < max_frames:
+        remaining = end - clock()
+        if remaining <= 0.0:
+            break
+        msg = bus.recv(remaining)
+        if msg is not None and msg.arbitration_id == IMU_TX3_ID:
+            delays[n] = time.time() - float(msg.timestamp)
+            n += 1
+    return _percentiles_us(delays[:n])
 
 
 def _run_naive(work: BenchCycle, duration_s: float) -> None:
@@ -191,6 +230,7 @@ def realtime_benchmark(duration_s: float, rate_hz: float = 500.0,
             counts = _run_ours(ours, duration_s)
             sampled = BenchCycle(bus, period, max_cycles, backend)
             sampled_counts = _run_ours(sampled, duration_s, sample_triggered=True)
+            floor = _run_receive_floor(bus, duration_s / 3.0, max_cycles)  # 10,000 at 60 s
         finally:
             stop_helper(helper, bus)
     finally:
@@ -209,6 +249,9 @@ def realtime_benchmark(duration_s: float, rate_hz: float = 500.0,
         "late_wakeups": counts["late_wakeups"],
         # The firmware's trigger: the cycle starts on the sample, the timer is the deadline.
         "sample_trigger_latency_us": sampled.latency_us(),
+        "sample_trigger_split_us": {"bus": sampled.latency_us("bus_part"),
+                                    "ours": sampled.latency_us("our_part")},
+        "receive_floor_us": floor,
         "sample_trigger_deadline_cycles": sampled_counts["cycles"] - int(
             sampled_counts["sample_cycles"]),
         "realtime_not_permitted": denied,

@@ -8,7 +8,10 @@ the issue (rates and loads as fractions):
      "codec_us_per_frame": {"ours", "cantools"},
      "lockstep": {"cycles_per_s", "x_realtime", "ratio_to_echo"},
      "realtime": {"rate_hz", "deadline_miss_rate", "jitter_us": {"p50", "p99", "p999"},
-                  "latency_us": {"p50", "p99"}, "naive_jitter_us": {"p50", "p99", "p999"}},
+                  "latency_us": {"p50", "p99"}, "sample_trigger_latency_us": {"p50", "p99"},
+                  "sample_trigger_split_us": {"bus": {"p50", "p99"}, "ours": {"p50", "p99"}},
+                  "receive_floor_us": {"p50", "p99"},
+                  "naive_jitter_us": {"p50", "p99", "p999"}},
      "bus_load": {"500k", "1M"}}
 
 Definitions (docs/benchmarks.md): step times are per call (perf_counter_ns around each
@@ -235,10 +238,11 @@ def run_benchmarks(realtime_s: float = 60.0, scale: float = 1.0,
     say("lockstep fig4 over the default bus, and the raw echo")
     lockstep, lock_details = bench_lockstep(max(200, int(2000 * scale)))
     say(f"real time at {RATE_HZ:g} Hz: naive loop {realtime_s:g} s, then ours {realtime_s:g} s"
-        " periodic and sample-triggered")
+        f" periodic and sample-triggered, the receive floor {realtime_s / 3:g} s")
     rt = bench_realtime(realtime_s)
     realtime = {k: rt[k] for k in ("rate_hz", "deadline_miss_rate", "jitter_us", "latency_us",
-                                   "sample_trigger_latency_us", "naive_jitter_us")}
+                                   "sample_trigger_latency_us", "sample_trigger_split_us",
+                                   "receive_floor_us", "naive_jitter_us")}
     summary: dict[str, Any] = {
         "native_modules": native,
         "step_us": steps,
