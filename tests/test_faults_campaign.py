@@ -203,7 +203,7 @@ def _trace(folder: Path, speed_error_m_s: float, end_s: float = 6.0) -> None:
 def test_speed_rms_is_judged_against_the_no_fault_case(tmp_path: Path) -> None:
     """The loss and jitter bar: the RMS speed error after the onset at most 1.5x the no-fault
     case's over the same window, from the plant traces of both; a too short baseline fails."""
-    from etwrv.faults.analyse import apply_baselines, speed_rms_error_m_s
+    from etwrv.faults.analyse import apply_baselines, safety_failed, speed_rms_error_m_s
 
     cases = {c.name: c for c in load_matrix()}
     assert cases["loss-imu-20pct-riding"].speed_rms_ratio == 1.5
@@ -228,6 +228,10 @@ def test_speed_rms_is_judged_against_the_no_fault_case(tmp_path: Path) -> None:
     assert ok["pass"] and ok["speed_rms_vs_baseline"] == pytest.approx(1.45)
     assert ok["baseline_speed_rms_error_m_s"] == pytest.approx(0.02)
     assert not bad["pass"] and "at most 1.5x" in str(bad["reasons"])
+    # A performance bar: the case fails, `--strict` and CI's gate do not (safety_failed).
+    assert bad["performance_reasons"] == bad["reasons"] and not safety_failed(bad)
+    assert safety_failed({**bad, "reasons": [*bad["reasons"], "torque cut at 3.2 s"]})
+    assert not safety_failed(ok)
     assert unjudged["pass"] and not unjudged["reasons"]
     short = {**base, "folder": str(tmp_path / "short")}
     again = result("ok")

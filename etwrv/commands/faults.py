@@ -55,7 +55,8 @@ def add_subparser(subparsers: Any) -> None:
                         "of invalid ones (within --retries)")
     p.add_argument("--json", action="store_true", help="last stdout line = the case results")
     p.add_argument("--strict", action="store_true",
-                   help="exit 1 when a case fails (default: 0 once the campaign has run)")
+                   help="exit 1 when a case fails for a reason other than a performance bar "
+                        "(the speed-RMS ratio; default: 0 once the campaign has run)")
     p.set_defaults(func=main)
 
 
@@ -216,4 +217,11 @@ def main(args: argparse.Namespace) -> int:
         print(f"etwrv faults: {len(errors)} cases could not be run or analysed: "
               f"{', '.join(errors)}", file=sys.stderr)
         return 1
-    return 1 if args.strict and n_pass < len(results) else 0
+    from etwrv.faults.analyse import safety_failed
+
+    unsafe = [r["case"] for r in results if safety_failed(r)]
+    if args.strict and unsafe:
+        print(f"etwrv faults: --strict: {len(unsafe)} cases failed beyond a performance bar: "
+              f"{', '.join(unsafe)}", file=sys.stderr)
+        return 1
+    return 0

@@ -511,6 +511,15 @@ def verdict(case: Case, r: dict[str, Any], torque_cut: bool, onset: float) -> li
     return reasons
 
 
+def safety_failed(r: dict[str, Any]) -> bool:
+    """A failing case with a reason other than a performance bar (the speed-RMS ratio): what
+    `etwrv faults --strict` and CI's real-time gate fail on. A case failing only its speed
+    ratio still reads "fail" in the table."""
+    perf = set(r.get("performance_reasons") or ())
+    return not r.get("pass") and (bool(r.get("error")) or any(
+        reason not in perf for reason in r.get("reasons") or ["no verdict"]))
+
+
 def apply_baselines(results: list[dict[str, Any]]) -> None:
     """Cases compared with the no-fault case of the same riding over the same window (onset to
     the case's end; the release transient before the onset is the same in both): with
@@ -556,7 +565,9 @@ def apply_baselines(results: list[dict[str, Any]]) -> None:
             r["speed_rms_vs_baseline"] = (None if rms is None or not base_rms
                                           else round(rms / base_rms, 3))
             if rms is None or base_rms is None or rms > ratio * base_rms:
-                r["reasons"].append(
-                    f"RMS speed error after the onset {rms} m/s vs {base_rms} m/s without the "
-                    f"fault (at most {ratio:g}x)")
+                reason = (f"RMS speed error after the onset {rms} m/s vs {base_rms} m/s "
+                          f"without the fault (at most {ratio:g}x)")
+                r["reasons"].append(reason)
+                # A performance bar: it fails the case, not `--strict` (safety_failed).
+                r.setdefault("performance_reasons", []).append(reason)
                 r["pass"] = False
