@@ -137,7 +137,7 @@ ROWS: tuple[Row, ...] = (
         safety=SafetyConfig(degraded_hold_s=5.0)),
     Row("none-6s", (), 6.0, (3.0, 5.5)),
     *(Row(f"delay-imu-{d}ms", (f"delay:target=imu,start_s=3.0,duration_s=2.0,magnitude={d}",),
-          6.0, (3.0, 5.5)) for d in (20, 30, 34, 50, 100)),
+          6.0, (3.0, 5.5)) for d in (4, 20, 30, 34, 50, 100)),
     Row("encoders-lost-at-3s", ("gap:target=encoders,start_s=3.0",), 13.0, (3.0, 13.0),
         onset_s=3.0),
     Row("rider-disable-at-3s", (), 7.0, (3.0, 7.0), onset_s=3.0, rider_disable_at_s=3.0),
