@@ -1,0 +1,707 @@
+"""The numbers of docs/safety.md, can.md, conventions.md, processes.md, faults.md, deployment.md
+and README.md that the code can recompute, parsed out of the pages and compared with what the
+code computes now (within the printed precision).
+
+A doc edit or a code change that makes a page and the code disagree fails here. Measured figures
+(runs, campaigns, benchmarks) are not checked here: the pages state the command that printed
+them (e.g. ``python tools/ridethrough_figures.py`` for safety.md's ride-through table).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from etwrv_can.busguard import configured_bus_load, configured_frames
+from etwrv_can.busload import bus_load, frame_bits
+from firmware_py.agreement import AgreementCheck, max_axle_accel_m_s2
+from firmware_py.control.config import ControlConfig
+from firmware_py.predictor import nominal_model, wheel_rate_kalman_gain
+from firmware_py.safety import LifeState, SafetyConfig
+from firmware_py.tiltback import TiltBackConfig
+from plant_emulator.linearize import linearize
+from plant_emulator.params import MassProperties, VehicleParams
+
+ROOT = Path(__file__).resolve().parents[1]
+G = 9.80665
+PERIOD_S = 0.002  # 500 Hz, AppConfig.rate_hz's default (checked below)
+
+
+def page(name: str) -> str:
+    """A page with every run of white space (line wraps included) made one space."""
+    return re.sub(r"\s+", " ", (ROOT / name).read_text(encoding="utf-8"))
+
+
+def grab(text: str, pattern: str, n: int = 1) -> list[str]:
+    """The ``n`` groups of the one match of ``pattern`` (regex on the normalised page)."""
+    found = re.findall(pattern, text)
+    assert len(found) >= 1, f"wording not found: {pattern!r}"
+    groups = found[0] if isinstance(found[0], tuple) else (found[0],)
+    assert len(groups) == n, pattern
+    return list(groups)
+
+
+def printed(doc: str, value: float, tol: float | None = None) -> None:
+    """``doc`` (a number as printed) equals ``value`` rounded to the printed decimals."""
+    doc = doc.replace("−", "-").replace(",", "")
+    decimals = len(doc.split(".")[1]) if "." in doc else 0
+    bound = tol if tol is not None else 0.5 * 10.0 ** -decimals + 1e-9
+    assert abs(float(doc) - value) <= bound, f"doc says {doc}, the code gives {value:.6g}"
+
+
+def params(load_kg: float = 0.0, friction: float | None = None) -> VehicleParams:
+    base = VehicleParams(load_mass_kg=load_kg)
+    if friction is None:
+        return base
+    return VehicleParams(load_mass_kg=load_kg, ground_friction=friction)
+
+
+def pole(load_kg: float) -> float:
+    return math.sqrt(linearize(params(load_kg)).A43)
+
+
+def prediction_error_deg(t_s: float, lam: float, e_w0: float = 0.005, delta: float = 0.5) -> float:
+    """safety.md's open-loop pitch error without the IMU (e_θ0 = 0)."""
+    return math.degrees(e_w0 / lam * math.sinh(lam * t_s)
+                        + delta / lam ** 2 * (math.cosh(lam * t_s) - 1.0))
+
+
+def time_to_deg(limit_deg: float, lam: float) -> float:
+    lo, hi = 0.0, 5.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if prediction_error_deg(mid, lam) < limit_deg else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def fig3_params() -> VehicleParams:
+    return VehicleParams(load_mass_kg=20.0, ground_friction=0.03)
+
+
+def fig3_disturbance_torque_nm() -> float:
+    """|C_θ| that holds fig3's f2 = f4 = 0.5 in steady state (v̇ = ω̇_p = 0, linearised)."""
+    lin = linearize(fig3_params())
+    _theta, c = np.linalg.solve([[lin.A23, lin.B2], [lin.A43, lin.B4]], [-0.5, -0.5])
+    return abs(float(c))
+
+
+def capture_deg(c_free_nm: float) -> float:
+    lin = linearize(fig3_params())
+    return math.degrees(abs(lin.B4) * c_free_nm / lin.A43)
+
+
+# ---- docs/safety.md -------------------------------------------------------------------------
+
+def test_safety_linearisation_pole_growth_and_capture_region() -> None:
+    text = page("docs/safety.md")
+    a0, a20, a40 = grab(text, r"A43 = ([\d.]+) s⁻² no load, ([\d.]+) at \+20 kg, ([\d.]+) at "
+                              r"\+40 kg", 3)
+    printed(a0, linearize(params(0)).A43)
+    printed(a20, linearize(params(20)).A43)
+    printed(a40, linearize(params(40)).A43)
+    lam, tau, l20, l40 = grab(text, r"λ = √A43 = ([\d.]+) s⁻¹ \(τ = ([\d.]+) s\) without load, "
+                                    r"([\d.]+) at \+20 kg, ([\d.]+) at \+40 kg", 4)
+    printed(lam, pole(0))
+    printed(tau, 1.0 / pole(0))
+    printed(l20, pole(20))
+    printed(l40, pole(40))
+    cycle, g15, g100, g200, g500 = grab(
+        text, r"×([\d.]+) per 2 ms cycle, ×([\d.]+) in 15 ms, ×([\d.]+) in 100 ms, ×([\d.]+) in "
+              r"200 ms, ×([\d.]+) in 500 ms", 5)
+    for doc, t in ((cycle, PERIOD_S), (g15, 0.015), (g100, 0.1), (g200, 0.2), (g500, 0.5)):
+        printed(doc, math.exp(pole(0) * t))
+    # Torque authority: |B4|·C_free/A43 on fig3's vehicle.
+    total = 2.0 * ControlConfig().torque_limit_nm
+    printed(grab(text, r"C_θ ≤ (\d+) N·m")[0], total)
+    rest, dist, need, free = grab(
+        text, r"([\d.]+)° at rest with no disturbance \(C_free = \d+ N·m\), ([\d.]+)° under "
+              r"fig3's disturbance, which needs ≈ (\d+) N·m of the \d+ \(C_free = (\d+) N·m;", 4)
+    printed(rest, capture_deg(total))
+    printed(need, fig3_disturbance_torque_nm())
+    printed(free, total - fig3_disturbance_torque_nm())
+    printed(dist, capture_deg(total - fig3_disturbance_torque_nm()))
+
+
+def test_safety_prediction_error_without_the_imu_and_the_intervals() -> None:
+    text = page("docs/safety.md")
+    cfg = SafetyConfig()
+    lam0, lam40 = pole(0), pole(40)
+    d, ew = grab(text, r"δ the model error left \(taken as ([\d.]+) rad/s².*?e_ω0 = ([\d.]+) rad/s",
+                 2)
+    assert (float(d), float(ew)) == (0.5, 0.005)  # the values prediction_error_deg assumes
+    printed(grab(text, r"At λ = ([\d.]+):")[0], lam0)
+    for doc, t_ms in re.findall(r"([\d.]+)° after (\d+) ms", text):
+        printed(doc, prediction_error_deg(int(t_ms) / 1000.0, lam0))
+    assert len(re.findall(r"([\d.]+)° after (\d+) ms", text)) == 5
+    one, one40, cap, cap40 = grab(
+        text, r"1° is reached after ([\d.]+) s \(([\d.]+) s at \+40 kg\) and the capture limit of "
+              r"[\d.]+° after ([\d.]+) s \(([\d.]+) s at \+40 kg\)", 4)
+    printed(one, time_to_deg(1.0, lam0))
+    printed(one40, time_to_deg(1.0, lam40))
+    cap_deg = float(grab(text, r"the capture limit of ([\d.]+)°")[0])
+    printed(str(cap_deg), capture_deg(2 * ControlConfig().torque_limit_nm
+                                      - fig3_disturbance_torque_nm()))
+    printed(cap, time_to_deg(cap_deg, lam0))
+    printed(cap40, time_to_deg(cap_deg, lam40))
+    printed(grab(text, r"`imu_ride_through_s` = ([\d.]+) s")[0], cfg.imu_ride_through_s)
+    assert prediction_error_deg(cfg.imu_ride_through_s, lam0) < 1.0  # "better than 1°"
+    printed(grab(text, r"`encoder_ride_through_s` = ([\d.]+) s")[0], cfg.encoder_ride_through_s)
+    drift, after, dv = grab(text, r"δ_v·T: ([\d.]+) m/s after ([\d.]+) s with δ_v = ([\d.]+) m/s²",
+                            3)
+    assert float(after) == cfg.encoder_ride_through_s
+    printed(drift, float(dv) * cfg.encoder_ride_through_s)
+
+
+def test_safety_imu_error_budget() -> None:
+    text = page("docs/safety.md")
+    cfg = SafetyConfig()
+    budget, leak, pct, burst, cycles = grab(
+        text, r"`imu_error_budget` (\d+) frames, leak ([\d.]+) per cycle, i\.e\. sustained errors "
+              r"above ≈ (\d+) % of frames\) only judges the sensor's health: a (\d+)-frame burst "
+              r"fits, a persistently corrupt IMU \(3 rejected frames a cycle, no leak\) fills it "
+              r"within (\d+) cycles", 5)
+    printed(budget, cfg.imu_error_budget)
+    printed(leak, cfg.imu_error_leak_per_cycle)
+    # One rejected frame every k cycles balances the leak: k = 1 + 1/leak cycles, 3 frames each.
+    k = 1.0 + 1.0 / cfg.imu_error_leak_per_cycle
+    printed(pct, 100.0 / (3.0 * k))
+    assert int(burst) <= cfg.imu_error_budget
+    # Every frame rejected: +3 a cycle (no leak in a cycle with errors); beyond the budget after
+    printed(cycles, math.floor(cfg.imu_error_budget / 3.0) + 1)
+    row = grab(text, r"above (\d+) \| DEGRADED \| a burst of (\d+) bad frames", 2)
+    assert float(row[0]) == cfg.imu_error_budget and int(row[1]) == cfg.imu_error_budget + 1
+
+
+def test_safety_late_samples_and_the_counter() -> None:
+    text = page("docs/safety.md")
+    lam0 = pole(0)
+    e20, e30 = grab(text, r"gives ([\d.]+)° at 20 ms and ([\d.]+)° at 30 ms", 2)
+    printed(e20, prediction_error_deg(0.020, lam0))
+    printed(e30, prediction_error_deg(0.030, lam0))
+    printed(grab(text, r"\*\*`max_age_s` = `imu_ride_through_s` = ([\d.]+) s\*\*")[0],
+            SafetyConfig().imu_ride_through_s)
+    ppm = grab(text, r"a sensor clock up to (\d+) ppm slow is absorbed")[0]
+    import inspect
+
+    from firmware_py.imu_reader import ImuReader
+    tol = inspect.signature(ImuReader.__init__).parameters["clock_tolerance"].default
+    printed(ppm, tol * 1e6)
+    from etwrv_can.dbc import load_database
+    bits = load_database().get_message_by_name("IMU_TX1").get_signal_by_name("MSG_CNT").length
+    printed(grab(text, r"MSG_CNT has (\d+) bits")[0], bits)
+    periods, ms = grab(text, r"the age is known only up to (\d+) periods \((\d+) ms at 500 Hz\)",
+                       2)
+    printed(periods, 2 ** bits - 1)
+    printed(ms, (2 ** bits - 1) * PERIOD_S * 1000)
+    alias = grab(text, r"a delay of (\d+) ms or more that starts at once")[0]
+    printed(alias, 2 ** bits * PERIOD_S * 1000)
+    lost = grab(text, r"the same as a gap with (\d+) samples lost, and its age aliases by (\d+) ms",
+                2)
+    assert int(lost[0]) == 2 ** bits and float(lost[1]) == float(alias)
+    delays = grab(text, r"(\d+), (\d+) and (\d+) ms fell \(by the counter arithmetic their ages "
+                        r"read as (\d+), (\d+) and (\d+) ms", 6)
+    for delay, age in zip(delays[:3], delays[3:], strict=True):
+        printed(age, int(delay) % int(alias))
+    printed(grab(text, r"An 8-bit counter would carry the bound to ([\d.]+) s")[0],
+            (2 ** 8 - 1) * PERIOD_S, tol=0.011)
+    printed(grab(text, r"delays beyond (\d+) ms are outside")[0], float(ms))
+    age = grab(text, r"age known up to (\d+) samples \((\d+) ms at 500 Hz\)", 2)
+    assert (int(age[0]), float(age[1])) == (int(periods), float(ms))
+
+
+def test_safety_speed_without_the_encoders_and_the_hold() -> None:
+    text = page("docs/safety.md")
+    cfg = SafetyConfig()
+    fig3 = fig3_params()
+    m11 = MassProperties.from_params(fig3).m11
+    r = fig3.wheel_radius_m
+
+    def f_v(b: float) -> float:
+        return 2.0 * (b + fig3.axle_friction) / r ** 2
+
+    bias, sep = grab(text, r"fig3's ([\d.]+) m/s² accelerometer bias is a ([\d.]+)° pitch bias", 2)
+    from plant_emulator.scenario import load_scenario
+    scen = load_scenario("fig3")
+    printed(bias, abs(scen.imu_params().accel_bias_m_s2[0]))
+    printed(sep, math.degrees(float(bias) / G))
+    fv, b = grab(text, r"f_v = 2\(b \+ b_a\)/R² \(([\d.]+) N·s/m for fig3's b = ([\d.]+)\)", 2)
+    assert float(b) == fig3.ground_friction
+    printed(fv, f_v(fig3.ground_friction))
+    fv2, vloss, m, creep = grab(
+        text, r"f_v·v_loss/m11 = ([\d.]+)·([\d.]+)/([\d.]+) = ([\d.]+) m/s²", 4)
+    printed(m, m11)
+    printed(creep, float(fv2) * float(vloss) / m11)
+    creep_b05, b_table = grab(text, r"([\d.]+) m/s² at Table I's b = ([\d.]+)\)", 2)
+    printed(creep_b05, f_v(float(b_table)) * float(vloss) / m11)
+    per_speed = grab(text, r"`encoder_creep_per_speed_1_s` = ([\d.]+) s⁻¹")[0]
+    printed(per_speed, cfg.encoder_creep_per_speed_1_s)
+    printed(per_speed, f_v(float(b_table)) / m11)  # "f_v/m11 at Table I's b = 0.05"
+    printed(grab(text, r"\*\*`encoder_creep_m_s` = ([\d.]+) m/s\*\*")[0], cfg.encoder_creep_m_s)
+    hold = cfg.encoder_creep_m_s / (cfg.encoder_creep_per_speed_1_s * float(vloss))
+    printed(grab(text, r"0\.06 / \(0\.0146·v_loss\), \*\*([\d.]+) s\*\* from")[0], hold)
+    printed(grab(text, r"the IMU-lost case's (\d+) s would let it reach ([\d.]+) m/s", 2)[0],
+            cfg.degraded_hold_s)
+    printed(grab(text, r"the IMU-lost case's \d+ s would let it reach ([\d.]+) m/s")[0],
+            cfg.encoder_creep_per_speed_1_s * float(vloss) * cfg.degraded_hold_s)
+    printed(grab(text, r"the hold is `degraded_hold_s` \((\d+) s\)")[0], cfg.degraded_hold_s)
+    th, c, v, ramp, h, bound = grab(
+        text, r"([\d.]+) \+ ([\d.]+)·\(([\d.]+) \+ ([\d.]+) \+ ([\d.]+)\) ≈ ([\d.]+) m/s", 6)
+    assert float(th) == cfg.standstill_speed_m_s
+    printed(c, float(fv2) * float(vloss) / m11)
+    assert float(v) == float(vloss)
+    printed(ramp, float(vloss) / cfg.stop_decel_m_s2)
+    printed(h, hold, tol=0.2)  # the hold, rounded to whole seconds in the bound
+    printed(bound, float(th) + float(c) * (float(v) + float(ramp) + float(h)))
+    # The fault table restates the hold.
+    dtab = grab(text, r"0\.06 m/s / \(0\.0146 s⁻¹·\\?\|v_loss\\?\|\) if shorter\) \| "
+                      r"(\d+) s \(([\d.]+) s with the encoders lost at 0\.8 m/s\)", 2)
+    printed(dtab[0], cfg.degraded_hold_s)
+    printed(dtab[1], hold)
+    printed(grab(text, r"`degraded_hold_s` \((\d+) s\), then SAFE")[0], cfg.degraded_hold_s)
+
+
+def test_safety_rider_disable_and_stop() -> None:
+    text = page("docs/safety.md")
+    cfg = SafetyConfig()
+    tc, still = grab(text, r"low-passed with ([\d.]+) s is below \*\*`standstill_speed_m_s` = "
+                           r"([\d.]+) m/s\*\*", 2)
+    printed(tc, cfg.standstill_time_constant_s)
+    printed(still, cfg.standstill_speed_m_s)
+    frac = grab(text, r"kinetic energy 1/(\d+) of that at 0\.8 m/s")[0]
+    printed(frac, (0.8 / cfg.standstill_speed_m_s) ** 2)
+    decel, ramp = grab(text, r"`stop_decel_m_s2` \(([\d.]+) m/s²\), hold the last yaw reference.*?"
+                             r"\(([\d.]+) s from 0\.8 m/s\)", 2)
+    printed(decel, cfg.stop_decel_m_s2)
+    printed(ramp, 0.8 / cfg.stop_decel_m_s2)
+    assert "standstill command after \\|v*\\| / 0.5 s" in text
+    assert "(\\|v̂\\| low-passed < 0.05 m/s, command 0)" in text
+    assert "\\|v\\| / 0.5 s of ramp" in text
+
+
+def test_safety_wheel_imu_agreement_bound() -> None:
+    text = page("docs/safety.md")
+    c = ControlConfig()
+    _a43, _b4, a23, b2 = nominal_model(c)
+    total = 2.0 * c.torque_limit_nm
+    amax = max_axle_accel_m_s2(a23, b2, total, c.fall_limit_rad)
+    b2d, tot, a23d, sin_f, res = grab(
+        text, r"\|v̇\| ≤ \|B2\|·100 \+ \|A23\|·sin 30° = ([\d.]+)·(\d+) \+ ([\d.]+)·([\d.]+) = "
+              r"([\d.]+) m/s²", 5)
+    printed(b2d, b2)
+    printed(tot, total)
+    printed(a23d, abs(a23))
+    printed(sin_f, math.sin(c.fall_limit_rad))
+    printed(res, amax)
+    per, radius, noise = grab(text, r"i\.e\. ([\d.]+) rad/s of v/R per 2 ms period at R = ([\d.]+) "
+                                    r"m, plus ([\d.]+) rad/s for the estimates' noise", 3)
+    printed(radius, c.wheel_radius_m)
+    printed(per, amax * PERIOD_S / c.wheel_radius_m)
+    chk = AgreementCheck(c.wheel_radius_m, c.track_width_m, amax)
+    printed(noise, chk.noise_rad_s)
+    printed(grab(text, r"after (\d+) in a row the next sample is the new reference")[0],
+            chk.resync_after)
+    tab = grab(text, r"\(([\d.]+) rad/s per period \+ ([\d.]+) rad/s noise\)", 2)
+    printed(tab[0], amax * PERIOD_S / c.wheel_radius_m)
+    printed(tab[1], chk.noise_rad_s)
+    # One Vel_Estimate of 0.5 turns/s at 0.8 m/s, against the per-wheel check's step.
+    from firmware_py.odrive_client import OdriveClientConfig
+    jump, step = grab(text, r"\(([−\-\d.]+) rad/s in one period, inside the per-wheel check's "
+                            r"([\d.]+) rad/s\)", 2)
+    printed(jump, 0.5 * 2 * math.pi - 0.8 / c.wheel_radius_m)
+    occ = OdriveClientConfig(side="left", node_id=0)
+    printed(step, occ.max_wheel_accel_rad_s2 * PERIOD_S + occ.wheel_rate_noise_rad_s)
+    from firmware_py import app
+    printed(grab(text, r"measured time since the last cycle, up to (\d+) periods\)")[0],
+            app._DT_MAX_PERIODS)
+
+
+def test_safety_observer_poles() -> None:
+    text = page("docs/safety.md")
+    c = ControlConfig()
+    a43, _b4, a23, _b2 = nominal_model(c)
+
+    def poles(q: float) -> list[float]:
+        k = np.array(wheel_rate_kalman_gain(a43, a23, c.wheel_radius_m, PERIOD_S, q))
+        f = np.array([[1.0 + PERIOD_S ** 2 * a43, PERIOD_S, 0.0], [PERIOD_S * a43, 1.0, 0.0],
+                      [PERIOD_S * a23, 0.0, 1.0]])
+        h = np.array([[0.0, -1.0, 1.0 / c.wheel_radius_m]])
+        z = np.linalg.eigvals(f @ (np.eye(3) - np.outer(k, h)))
+        return sorted((float(np.log(zi).real / PERIOD_S) for zi in z), reverse=True)
+
+    q, p1, p2, p3 = grab(text, r"process noise ([\d.]+) \(observer poles ([−\-\d.]+), ([−\-\d.]+), "
+                               r"([−\-\d.]+) s⁻¹\)", 4)
+    import inspect
+    default_q = inspect.signature(wheel_rate_kalman_gain).parameters["accel_noise"].default
+    printed(q, default_q)
+    for doc, value in zip((p3, p2, p1), poles(default_q), strict=True):
+        printed(doc, value)
+    found = re.findall(r"process noise ([\d.]+), ([\d.]+) and ([\d.]+) \(fastest observer poles "
+                       r"([−\-\d.]+), ([−\-\d.]+) and ([−\-\d.]+) s⁻¹\)", text)
+    assert len(found) == 1, "the faster observers' sentence"
+    qs, ps = found[0][:3], found[0][3:]
+    for qd, pd in zip(qs, ps, strict=True):
+        printed(pd, min(poles(float(qd))))
+
+
+def test_safety_fault_table_constants() -> None:
+    text = page("docs/safety.md")
+    cfg = SafetyConfig()
+    c = ControlConfig()
+    from firmware_py.odrive_client import OdriveClientConfig
+    hb = OdriveClientConfig(side="left", node_id=0).heartbeat_timeout_s
+    t, periods = grab(text, r"\| (\S+) s \(([\d.]+) heartbeat periods, "
+                            r"`OdriveClientConfig\.heartbeat_timeout_s`\)", 2)
+    printed(t, hb)
+    printed(periods, hb / 0.1)  # the 100 ms heartbeat (docs/can.md, checked below)
+    printed(grab(text, r"\\\|estimated θ_p\\\| > (\d+)°")[0], math.degrees(c.fall_limit_rad))
+    printed(grab(text, r"clipped to ±`torque_limit_nm` \(wheel, (\d+) N·m\)")[0], c.torque_limit_nm)
+    for doc in re.findall(r"`imu_ride_through_s` \(([\d.]+) s\)", text):
+        printed(doc, cfg.imu_ride_through_s)
+    for doc in re.findall(r"`encoder_ride_through_s` \(([\d.]+) s\)", text):
+        printed(doc, cfg.encoder_ride_through_s)
+    printed(grab(text, r"`degraded_hold_s` \((\d+) s\), then SAFE")[0], cfg.degraded_hold_s)
+    tb = TiltBackConfig()
+    frac, tot, hold, vmax, dec, rec, rec_dec = grab(
+        text, r"posture torque above (\d+) % of (\d+) N·m for ([\d.]+) s, or the speed estimate "
+              r"beyond the ([\d.]+) m/s command limit \| the speed command is capped at the "
+              r"present speed and the cap lowered at ([\d.]+) m/s² \(balancing authority kept\); "
+              r"released after ([\d.]+) s without either, at ([\d.]+) m/s²", 7)
+    printed(frac, 100 * tb.torque_fraction)
+    printed(tot, 2 * c.torque_limit_nm)
+    printed(hold, tb.hold_s)
+    printed(vmax, c.speed_cmd_limit_m_s * tb.speed_fraction)
+    printed(dec, tb.cap_decel_m_s2)
+    printed(rec, tb.recover_after_s)
+    printed(rec_dec, tb.recover_m_s2)
+    from plant_emulator.app import EmulatorConfig
+    printed(grab(text, r"\(`--watchdog-timeout-s`, default ([\d.]+) s\)")[0],
+            EmulatorConfig().watchdog_timeout_s)
+    # Status bits and life states as the code numbers them.
+    from firmware_py import signals
+    for name in ("RIDER_WARNING", "PREDICTED", "TIMING", "IMPLAUSIBLE", "RX_ERROR"):
+        assert int(grab(text, name + r" \((0x[0-9a-fA-F]+)")[0], 16) == getattr(
+            signals, "FAULT_" + name), name
+    for state in LifeState:
+        assert int(grab(text, r"\| " + state.name + r" \((\d)\) \|")[0]) == int(state)
+    from etwrv_can.dbc import load_database
+    tilt = load_database().get_message_by_name("CTRL_STATUS").get_signal_by_name("TILTBACK")
+    assert int(grab(text, r"CTRL_STATUS\.TILTBACK, bit (\d+) of the frame")[0]) == tilt.start
+
+
+def test_safety_ride_through_table_names_its_command() -> None:
+    """The measured table's caption names the command that prints its figures and its run."""
+    text = page("docs/safety.md")
+    assert re.search(r"`python tools/ridethrough_figures\.py` \(2026-\d\d-\d\d, at [0-9a-f]{7}",
+                     text)
+    assert (ROOT / "tools" / "ridethrough_figures.py").is_file()
+
+
+# ---- docs/can.md, docs/deployment.md, README.md: the bus --------------------------------------
+
+def test_can_bus_budget_from_the_dbc() -> None:
+    text = page("docs/can.md")
+    nom8, wc8, nom0, wc0 = grab(text, r"8 data bytes → (\d+) bits nominal, (\d+) bits with "
+                                      r"worst-case stuffing; 0 bytes → (\d+)/(\d+)", 4)
+    assert [int(x) for x in (nom8, wc8, nom0, wc0)] == [
+        frame_bits(8), frame_bits(8, worst_case=True),
+        frame_bits(0), frame_bits(0, worst_case=True)]
+    frames = configured_frames(500.0)
+    rate = {name: r for name, r, _ in frames}
+    assert {dlc for _, _, dlc in frames} == {8}
+    rows = {
+        "Set_Input_Torque × 2": rate["Axis0_Set_Input_Torque"] + rate["Axis1_Set_Input_Torque"],
+        "Get_Encoder_Estimates × 2": rate["Axis0_Get_Encoder_Estimates"]
+        + rate["Axis1_Get_Encoder_Estimates"],
+        "IMU TX1–TX3": rate["IMU_TX1"] + rate["IMU_TX2"] + rate["IMU_TX3"],
+        "Heartbeat × 2": rate["Axis0_Heartbeat"] + rate["Axis1_Heartbeat"],
+        "RIDER_CMD": rate["RIDER_CMD"], "CTRL_STATUS": rate["CTRL_STATUS"],
+        "PLANT_TRUTH": rate["PLANT_TRUTH"],
+    }
+    per_frame = {"Set_Input_Torque × 2": "Axis0_Set_Input_Torque",
+                 "Get_Encoder_Estimates × 2": "Axis0_Get_Encoder_Estimates",
+                 "IMU TX1–TX3": "IMU_TX1", "Heartbeat × 2": "Axis0_Heartbeat"}
+    for label, total in rows.items():
+        hz, fps = grab(text, r"\| " + re.escape(label) + r" \| (\d+) Hz \| (\d+) \|", 2)
+        printed(fps, total)
+        printed(hz, rate[per_frame.get(label, label)])
+    total = sum(rows.values())
+    printed(grab(text, r"\| total \| \| (\d+) \|")[0], total)
+    for label, bitrate in (("250 kbit/s (ODrive default)", 250e3), ("500 kbit/s", 500e3),
+                           ("1 Mbit/s", 1e6)):
+        nom, wc = grab(text, r"\| " + re.escape(label) + r" \| ([\d.]+) % \| ([\d.]+) % \|", 2)
+        printed(nom, 100 * configured_bus_load(500.0, bitrate, worst_case=False))
+        printed(wc, 100 * configured_bus_load(500.0, bitrate))
+    no_truth = [(r, d) for name, r, d in frames if name != "PLANT_TRUTH"]
+    printed(grab(text, r"without the debug truth frame still (\d+) %")[0],
+            100 * bus_load(no_truth, 500e3))
+    truth100 = [(100.0 if name == "PLANT_TRUTH" else r, d) for name, r, d in frames]
+    printed(grab(text, r"at 100 Hz it alone pushed the 1 Mbit/s worst case over 50 % "
+                       r"\(([\d.]+) %\)")[0], 100 * bus_load(truth100, 1e6, worst_case=True))
+    low, high = grab(text, r"IMU and encoder estimates at 250 Hz \((\d+) % / (\d+) %\)", 2)
+    printed(low, 100 * configured_bus_load(250.0, 500e3, worst_case=False))
+    printed(high, 100 * configured_bus_load(250.0, 500e3))
+
+
+def test_bus_load_restated_in_deployment_processes_and_readme() -> None:
+    frames = configured_frames(500.0)
+    total = sum(r for _, r, _ in frames)
+    dep = page("docs/deployment.md")
+    fps, l1, w1, l5, w5 = grab(dep, r"The 500 Hz loop puts (\d+) frames/s on the bus: (\d+) % load "
+                                    r"at 1 Mbit/s \(([\d.]+) % with worst-case bit stuffing\), "
+                                    r"(\d+) % \(([\d.]+) %\) at 500 kbit/s", 5)
+    printed(fps, total)
+    printed(l1, 100 * configured_bus_load(500.0, 1e6, worst_case=False))
+    printed(w1, 100 * configured_bus_load(500.0, 1e6))
+    printed(l5, 100 * configured_bus_load(500.0, 500e3, worst_case=False))
+    printed(w5, 100 * configured_bus_load(500.0, 500e3))
+    proc = page("docs/processes.md")
+    per, kbit, share, wc5, wc1 = grab(
+        proc, r"~([\d.]+) frames per cycle → (\d+) kbit/s worst-case stuffed at 500 Hz "
+              r"\(`bus\.bus_load_1m` = ([\d.]+)\): the frame mix does \*\*not\*\* fit a 500 kbit/s "
+              r"bus \(([\d.]+) %\), it takes ([\d.]+) % of 1 Mbit/s", 5)
+    printed(per, total / 500.0)
+    bits = sum(r * frame_bits(d, worst_case=True) for _, r, d in frames)
+    printed(kbit, bits / 1000.0)
+    printed(share, bits / 1e6)
+    printed(wc5, 100 * bits / 500e3)
+    printed(wc1, 100 * bits / 1e6)
+
+
+def test_can_message_table_against_the_dbc() -> None:
+    """IDs, DLCs, cycle times and every `SIGNAL start/length` of docs/can.md's message table."""
+    from etwrv_can.dbc import load_database
+    db = load_database()
+    lines = [ln for ln in (ROOT / "docs/can.md").read_text(encoding="utf-8").splitlines()
+             if ln.startswith("| 0x") or ln.startswith("| `n<<5")]
+    checked = 0
+    for ln in lines:
+        cells = [c.strip() for c in re.split(r"(?<!\\)\|", ln.strip().strip("|"))]
+        ident, name = cells[0], cells[1]
+        if "–" in ident or "," in name:  # a range of rarely used frames
+            continue
+        msg = db.get_message_by_name(("Axis0_" if ident.startswith("`n") else "") + name)
+        if ident.startswith("0x"):
+            assert int(ident, 16) == msg.frame_id, name
+        else:
+            assert int(re.search(r"0x([0-9A-F]+)`", ident).group(1), 16) == msg.frame_id & 0x1F
+        assert int(cells[2]) == msg.length, name
+        cyc = re.match(r"(\d+) ms", cells[4])
+        if cyc:
+            assert int(cyc.group(1)) == msg.cycle_time, name
+        for sig, start, length in re.findall(r"\b([A-Z][A-Za-z_]*) (\d+)/(\d+)", cells[5]):
+            names = {x.name for x in msg.signals}
+            s = msg.get_signal_by_name(sig if sig in names else sig + "_Flag")
+            assert (s.start, s.length) == (int(start), int(length)), (name, sig)
+            checked += 1
+        for sig, scale in re.findall(r"\b([A-Z][A-Z_]+) \d+/\d+ s ×([\d.]+)", cells[5]):
+            assert msg.get_signal_by_name(sig).scale == float(scale), (name, sig)
+    assert checked >= 25
+    text = page("docs/can.md")
+    hb = db.get_message_by_name("Axis0_Heartbeat").cycle_time
+    assert f"heartbeats at {1000 // hb} Hz" in page("docs/processes.md")
+    # Node IDs: 0…10 from the template, node 11 would hit the IMU frames.
+    imu_lo = db.get_message_by_name("IMU_TX1").frame_id
+    last, bad, lo, hi = grab(text, r"any node 0…(\d+) from node 0's layouts, changing only the "
+                                   r"arbitration ID\. Node (\d+) "
+                                   r"\((0x[0-9A-F]+)–(0x[0-9A-F]+)\)", 4)
+    assert (int(last) + 1) << 5 <= imu_lo <= ((int(last) + 1) << 5 | 0x1F)
+    assert int(bad) == int(last) + 1 and int(lo, 16) == int(bad) << 5
+    assert int(hi, 16) == int(bad) << 5 | 0x1F
+
+
+def test_can_imu_scaling_and_crc() -> None:
+    from etwrv_can.crc import crc8_sae_j1850
+    from etwrv_can.dbc import load_database
+    text = page("docs/can.md")
+    imu1 = load_database().get_message_by_name("IMU_TX1")
+    rate = imu1.get_signal_by_name("YAW_RATE")
+    acc = imu1.get_signal_by_name("AY")
+    temp = imu1.get_signal_by_name("TEMPERATURE")
+    lsb, off, lo, hi = grab(text, r"unsigned 16 bit × ([\d.]+) °/s, offset ([−\-\d.]+) \(range "
+                                  r"([−\-\d.]+)…([\d.]+);", 4)
+    assert (float(lsb), float(off.replace("−", "-"))) == (rate.scale, rate.offset)
+    printed(lo, rate.offset)
+    printed(hi, rate.offset + rate.scale * 0xFFFE)
+    alsb, aoff = grab(text, r"unsigned 16 bit × ([\d.]+) g, offset ([−\-\d.]+)", 2)
+    assert acc.scale == pytest.approx(float(alsb) * G, rel=1e-9) or acc.scale == float(alsb)
+    assert acc.offset == pytest.approx(float(aoff.replace("−", "-")) * G, rel=1e-6) \
+        or acc.offset == float(aoff.replace("−", "-"))
+    assert float(grab(text, r"Temperature: (\d+) bit, offset ([−\-\d]+) °C", 2)[1]
+                 .replace("−", "-")) == temp.offset
+    poly, init, xorout, check = grab(text, r"poly (0x[0-9A-F]+), init (0x[0-9A-F]+), xorout "
+                                           r"(0x[0-9A-F]+), not reflected; "
+                                           r"check\(\"123456789\"\) = (0x[0-9A-F]+)", 4)
+    assert crc8_sae_j1850(b"123456789", 9) == int(check, 16)
+    import inspect
+
+    from etwrv_can import crc
+    src = inspect.getsource(crc)
+    for value in (poly, init, xorout):
+        assert value in src or value.lower() in src, value
+
+
+def test_can_codec_cycle_cost_is_the_tables_sum() -> None:
+    text = page("docs/can.md")
+    table = {}
+    for row in re.findall(r"\| (IMU_TX1|Get_Encoder_Estimates|Set_Input_Torque) \| ([\d.]+) \| "
+                          r"([\d.]+) \|", text):
+        table[row[0]] = (float(row[1]), float(row[2]))
+    total, imu, enc, tq = grab(text, r"costs ≈ ([\d.]+) µs of codec time by the table "
+                                     r"\(3 × ([\d.]+) \+ 2 × ([\d.]+) \+ 2 × ([\d.]+);", 4)
+    assert float(imu) == table["IMU_TX1"][1] and float(enc) == table["Get_Encoder_Estimates"][1]
+    assert float(tq) == table["Set_Input_Torque"][0]
+    printed(total, 3 * float(imu) + 2 * float(enc) + 2 * float(tq), tol=0.05)
+    for row in re.findall(r"\| ([A-Za-z_0-9]+) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \| "
+                          r"([\d.]+) \| ([\d.]+) \| ([\d.]+) \|", text):
+        oe, od, ce, cd, os_, cs, _ratio = (float(x) for x in row[1:])
+        printed(row[5], oe + od, tol=0.011)  # ours e+d
+        printed(row[6], ce + cd, tol=0.011)
+        printed(row[7], cs / os_, tol=0.051)
+
+
+def test_can_emulator_defaults() -> None:
+    text = page("docs/can.md")
+    import inspect
+
+    from plant_emulator.odrive_axis import OdriveAxisEmulator
+    src = inspect.getsource(OdriveAxisEmulator)
+    reboot = grab(text, r"`reboot_time_s` \(default ([\d.]+) s")[0]
+    assert re.search(r"reboot_time_s: float = " + re.escape(reboot), src) or \
+        re.search(r"reboot_time_s\s*=\s*" + re.escape(reboot), src), reboot
+
+
+# ---- docs/conventions.md, docs/processes.md, docs/deployment.md, README.md --------------------
+
+def test_conventions_signs_and_the_torque_limit() -> None:
+    text = page("docs/conventions.md")
+    for load in (0.0, 20.0, 40.0):
+        for b in (0.0, 0.03, 0.05):
+            lin = linearize(params(load, b))
+            for name, op in re.findall(r"`(A\d\d|B\d) ([≤<>])", text):
+                value = getattr(lin, name)
+                ok = {"≤": value <= 0, "<": value < 0, ">": value > 0}[op]
+                assert ok, (name, op, value, load, b)
+    assert len(re.findall(r"`(A\d\d|B\d) ([≤<>])", text)) == 7
+    from plant_emulator.drive import DriveParams
+    kt, ilim, tlim = grab(text, r"default torque constant ([\d.]+) N·m/A, current limit ([\d.]+) A "
+                                r"→ (\d+) N·m per wheel", 3)
+    d = DriveParams()
+    printed(kt, d.torque_constant_nm_per_a)
+    printed(ilim, d.current_limit_a)
+    printed(tlim, d.torque_constant_nm_per_a * d.current_limit_a)
+    assert d.torque_constant_nm_per_a * d.current_limit_a == ControlConfig().torque_limit_nm
+
+
+def test_processes_defaults_and_derived_figures() -> None:
+    text = page("docs/processes.md")
+    from firmware_py import app
+    from firmware_py.app_config import AppConfig
+    from plant_emulator.app import EmulatorConfig
+    a, s, e = AppConfig(), SafetyConfig(), EmulatorConfig()
+    flags = {"--rate-hz": a.rate_hz, "--left-node": a.left_node, "--right-node": a.right_node,
+             "--left-direction": a.left_direction, "--right-direction": a.right_direction,
+             "--status-rate-hz": a.status_rate_hz, "--sync-timeout-s": a.sync_timeout_s,
+             "--arming-timeout-s": s.arming_timeout_s, "--vel-limit-turns-s": a.vel_limit_turns_s,
+             "--watchdog-timeout-s": e.watchdog_timeout_s,
+             "--lockstep-timeout-s": e.lockstep_timeout_s,
+             "--stand-timeout-s": e.stand_timeout_s, "--tail-s": e.tail_s}
+    for flag, value in flags.items():
+        printed(grab(text, r"\[" + flag + r" ([\d.]+)\]")[0], value)
+    printed(grab(text, r"No marker for `--sync-timeout-s` of wall time \(default (\d+) s\)")[0],
+            a.sync_timeout_s)
+    printed(grab(text, r"the controller waits `--sync-timeout-s` \((\d+) s of wall time\)")[0],
+            a.sync_timeout_s)
+    printed(grab(text, r"by default `SafetyConfig`'s ([\d.]+) s each")[0], s.imu_ride_through_s)
+    assert s.imu_ride_through_s == s.encoder_ride_through_s
+    gain, lim, cap, dflt = grab(text, r"with the default vel_gain 1/(\d) N·m/\(turn/s\) a (\d+) "
+                                      r"turns/s limit caps the torque at ([\d.]+) N·m, so the "
+                                      r"default is (\d+) turns/s", 4)
+    from plant_emulator.drive import DriveParams
+    printed("1", DriveParams().vel_gain_nm_per_turn_s * float(gain), tol=1e-9)
+    printed(cap, float(lim) / float(gain))
+    printed(dflt, a.vel_limit_turns_s)
+    assert a.vel_limit_turns_s / float(gain) > ControlConfig().torque_limit_nm
+    rows, secs = grab(text, r"a new trace block of ([\d ]+) rows \((\d+) s at 500 Hz\)", 2)
+    printed(rows.replace(" ", ""), app._TRACE_CHUNK)
+    printed(secs, app._TRACE_CHUNK * PERIOD_S)
+    import inspect
+    alloc = inspect.getsource(__import__("test_app_allocation"))
+    n1, n2 = grab(text, r"after a warm-up, ([\d ]+) whole cycles in RUNNING.*?and ([\d ]+) cycles "
+                        r"with every third IMU sample missing", 2)
+    assert f"N_CYCLES = {int(n1.replace(' ', '')):_}" in alloc
+    assert f"net_blocks(gappy, {int(n2.replace(' ', ''))}," in alloc
+    proto = inspect.getsource(__import__("test_lockstep_protocol"))
+    ms = grab(text, r"with a controller that sleeps (\d+) ms in every control step")[0]
+    assert f"{int(ms) / 1000}" in proto or f"{int(ms)}e-3" in proto, ms
+    hb, truth = grab(text, r"heartbeats at (\d+) Hz, plant truth at (\d+) Hz", 2)
+    from etwrv_can.dbc import load_database
+    db = load_database()
+    assert int(hb) == 1000 // db.get_message_by_name("Axis0_Heartbeat").cycle_time
+    assert int(truth) == 1000 // db.get_message_by_name("PLANT_TRUTH").cycle_time
+    from etwrv_can import ids
+    sync = grab(text, r"SIM_SYNC \((0x[0-9A-F]+), the sample number\)")[0]
+    assert int(sync, 16) == ids.SIM_SYNC_ID
+    cyc = db.get_message_by_name("CTRL_STATUS").get_signal_by_name("CYCLE_CNT").length
+    assert int(grab(text, r"CYCLE_CNT = k \(mod (\d+)\)")[0]) == 2 ** cyc
+    from firmware_py.loop import FixedStepLoop
+    from plant_emulator import app as emu_app
+    fifo_c = inspect.signature(FixedStepLoop.__init__).parameters
+    prio_c = fifo_c["priority"].default if "priority" in fifo_c else None
+    c_prio, e_prio = grab(text, r"SCHED_FIFO \(controller (\d+), emulator (\d+)\)", 2)
+    if prio_c is not None:
+        assert int(c_prio) == prio_c
+    assert int(e_prio) == inspect.signature(emu_app.apply_realtime_priority).parameters[
+        "priority"].default
+
+
+def test_deployment_checklist_figures() -> None:
+    text = page("docs/deployment.md")
+    from firmware_py.app_config import AppConfig
+    from firmware_py.odrive_client import OdriveClientConfig
+    from plant_emulator.app import EmulatorConfig
+    from plant_emulator.drive import DriveParams
+    a, d = AppConfig(), DriveParams()
+    occ = OdriveClientConfig(side="left", node_id=0)
+    lim, _gain, low, cap = grab(text, r"sends a velocity limit of (\d+) turns/s for exactly this "
+                                     r"reason \(with the default vel_gain of 1/(\d) "
+                                     r"N·m/\(turn/s\), (\d+) turns/s would cap the torque at "
+                                     r"([\d.]+) N·m\)", 4)
+    printed(lim, a.vel_limit_turns_s)
+    printed(cap, float(low) * d.vel_gain_nm_per_turn_s)
+    wd, missed = grab(text, r"so ([\d.]+) s is (\d+) missed cycles before the axis goes IDLE", 2)
+    printed(wd, EmulatorConfig().watchdog_timeout_s)
+    printed(missed, float(wd) / (1.0 / a.rate_hz))
+    printed(grab(text, r"gets its last torque again every (\d+) ms")[0],
+            1000 * occ.keepalive_period_s)
+    printed(grab(text, r"the controller's heartbeat timeout, ([\d.]+) s, assumes 100 ms")[0],
+            occ.heartbeat_timeout_s)
+    ilim, tq, kt = grab(text, r"\((\S+) A → (\d+) N·m motor torque at ([\d.]+) N·m/A;", 3)
+    printed(ilim, d.current_limit_a)
+    printed(kt, d.torque_constant_nm_per_a)
+    printed(tq, d.current_limit_a * d.torque_constant_nm_per_a)
+    printed(grab(text, r"torque constant \(([\d.]+) N·m/A by default\)")[0],
+            d.torque_constant_nm_per_a)
+    printed(grab(text, r"`axis\.config\.watchdog_timeout = ([\d.]+)` \(s\)")[0],
+            EmulatorConfig().watchdog_timeout_s)
+    from etwrv_can.dbc import load_database
+    db = load_database()
+    printed(grab(text, r"`axis\.config\.can\.encoder_rate_ms = (\d+)`")[0],
+            db.get_message_by_name("Axis0_Get_Encoder_Estimates").cycle_time)
+    printed(grab(text, r"`axis\.config\.can\.heartbeat_rate_ms = (\d+)`")[0],
+            db.get_message_by_name("Axis0_Heartbeat").cycle_time)
+    printed(grab(text, r"RIDER_CMD \(0x1A0\) at (\d+) Hz")[0],
+            1000 / db.get_message_by_name("RIDER_CMD").cycle_time)
+    tx = [int(x, 16) for x in grab(text, r"TX1–TX3 \((0x[0-9A-F]+)/(0x[0-9A-F]+)/(0x[0-9A-F]+)\)",
+                                   3)]
+    assert tx == [db.get_message_by_name(f"IMU_TX{i}").frame_id for i in (1, 2, 3)]
+
+
+def test_readme_figures() -> None:
+    text = page("README.md")
+    from firmware_py.app_config import AppConfig
+    printed(grab(text, r"the controller's `--sync-timeout-s` \((\d+) s of wall time")[0],
+            AppConfig().sync_timeout_s)
