@@ -705,3 +705,92 @@ def test_readme_figures() -> None:
     from firmware_py.app_config import AppConfig
     printed(grab(text, r"the controller's `--sync-timeout-s` \((\d+) s of wall time")[0],
             AppConfig().sync_timeout_s)
+
+
+# ---- docs/faults.md: the shipped matrix -------------------------------------------------------
+
+def _mags(cases: tuple, kind: str, target: str) -> list[str]:
+    values = {c.magnitude for c in cases if c.kind == kind and c.target == target}
+    return [f"{v:g}" for v in sorted(v for v in values if v is not None)] + (
+        ["permanent"] if None in values else [])
+
+
+def _listed(text: str) -> list[str]:
+    return re.findall(r"\d+", text) + (["permanent"] if "permanent" in text else [])
+
+
+def test_faults_matrix_counts_and_scenario_time() -> None:
+    from etwrv.faults.matrix import case_scenario, load_matrix
+    cases = load_matrix()
+    text = page("docs/faults.md")
+    printed(grab(text, r"The shipped one \((\d+) cases\)")[0], len(cases))
+    total = sum(case_scenario(c).duration_s for c in cases)
+    pre = sum(c.onset_s for c in cases)
+    quick = [c for c in cases if c.quick]
+    sc, n, pre_doc = grab(text, r"The shipped matrix is (\d+) s of scenario for its (\d+) "
+                                r"cases; of it (\d+) s is the pre-fault part", 3)
+    printed(sc, total)
+    printed(n, len(cases))
+    printed(pre_doc, pre)
+    qn, qs = grab(text, r"`etwrv faults --quick` runs (\d+) cases, ([\d.]+) s of scenario", 2)
+    printed(qn, len(quick))
+    printed(qs, sum(case_scenario(c).duration_s for c in quick))
+    # The magnitudes the page lists.
+    gaps = grab(text, r"gaps of ([\d, ]+ ms and permanent) on IMU and encoders \(([\d, ]+ ms and "
+                      r"permanent) on both\), heartbeat gaps of (\d+) and (\d+) ms", 4)
+    assert _listed(gaps[0]) == _mags(cases, "gap", "imu") == _mags(cases, "gap", "encoders")
+    assert _listed(gaps[1]) == _mags(cases, "gap", "sensors")
+    assert gaps[2:] == _mags(cases, "gap", "heartbeats")
+    for label, kind, target in (("loss of", "loss", "imu"), ("jitter of", "jitter", "imu"),
+                                ("delay", "delay", "imu"), ("skew", "skew", "imu"),
+                                ("CRC bursts of", "corrupt", "imu"),
+                                ("controller stalls of", "stall", "controller")):
+        listed = re.findall(re.escape(label) + r" ((?:\d+(?:, | and )?)+)", text)[0]
+        assert _listed(listed) == [m for m in _mags(cases, kind, target) if m != "permanent"], label
+    pushes = grab(text, r"pushes of ([\d/]+) N·m for [\d.-]+ s and (\d+) N·m", 2)
+    assert [*pushes[0].split("/"), pushes[1]] == _mags(cases, "push", "vehicle")
+    assert _mags(cases, "load", "vehicle") == [grab(text, r"\+(\d+) kg, controller stalls")[0]]
+    assert _mags(cases, "hog", "host") == [grab(text, r"a (\d+) s hog on every core")[0]]
+    assert {c.speed_rms_ratio for c in cases if c.kind == "loss"} == {
+        float(grab(text, r"the loss and jitter cases: at most ([\d.]+)×")[0])}
+
+
+def test_faults_case_timing() -> None:
+    from etwrv.faults.matrix import load_matrix
+    from plant_emulator.scenario import load_scenario
+    cases = load_matrix()
+    text = page("docs/faults.md")
+    standing = {c.onset_s for c in cases if not c.riding}
+    riding = {c.onset_s for c in cases if c.riding}
+    st, rd = grab(text, r"speed command 0, the fault at ([\d.]+) s .*?the fault at ([\d.]+) s "
+                        r"\(it", 2)
+    assert standing == {float(st)} and riding == {float(rd)}
+    assert {c.riding_speed_m_s for c in cases} == {0.8}
+    fig3 = load_scenario("fig3")
+    assert fig3.vehicle_params().load_mass_kg == 20.0
+    assert fig3.vehicle_params().ground_friction == 0.03
+    assert fig3.seed == 3 and (fig3.disturbance.f2, fig3.disturbance.f4) == (0.5, 0.5)
+    assert {c.scenario for c in cases} == {"fig3"}
+    # The next heartbeat (every 100 ms from the release) after the riding onset.
+    wait_ms = (math.ceil(float(rd) / 0.1 - 1e-9) * 0.1 - float(rd)) * 1000
+    printed(grab(text, r"a drive error is seen ~(\d+) ms later")[0], wait_ms)
+    g1, g20 = grab(text, r"the unstable mode grows ×(\d+) in 1 s at the no-load pole, ×(\d+) with "
+                         r"fig3's \+20 kg", 2)
+    printed(g1, math.exp(pole(0)), tol=5)
+    printed(g20, math.exp(pole(20)), tol=10)
+    after = {}
+    for c in cases:
+        end = c.fault_end_s
+        after.setdefault((c.expect, c.kind, end is None), set()).add(
+            round(c.duration_s - (end if end is not None else c.onset_s), 6))
+    one = float(grab(text, r"needs: (\d+) s past the fault window where the vehicle must "
+                           r"balance")[0])
+    assert set().union(*(v for (e, _k, _p), v in after.items() if e == "ride_through")) == {one}
+    perm = float(grab(text, r"(\d+) s after a permanent IMU or encoder loss")[0])
+    assert after[("degraded_stop", "gap", True)] == {perm}
+    rider = float(grab(text, r"([\d.]+) s after the rider's command stops for good")[0])
+    assert after[("controlled_stop", "rider", True)] == {rider}
+    from lockstep_rig import run_lockstep  # deterministic, about 1 s
+    run = run_lockstep(duration_s=1.0)
+    printed(grab(text, r"rides at 0\.8 m/s from ~3\.0 s; ([\d.]+) m/s at 1 s")[0],
+            float(run.speed_m_s[-1]))
