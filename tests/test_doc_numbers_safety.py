@@ -459,14 +459,13 @@ def test_bus_load_restated_in_deployment_processes_and_readme() -> None:
     printed(l5, 100 * configured_bus_load(500.0, 500e3, worst_case=False))
     printed(w5, 100 * configured_bus_load(500.0, 500e3))
     proc = page("docs/processes.md")
-    per, kbit, share, wc5, wc1 = grab(
+    per, kbit, wc5, wc1 = grab(
         proc, r"~([\d.]+) frames per cycle → (\d+) kbit/s worst-case stuffed at 500 Hz "
-              r"\(`bus\.bus_load_1m` = ([\d.]+)\): the frame mix does \*\*not\*\* fit a 500 kbit/s "
-              r"bus \(([\d.]+) %\), it takes ([\d.]+) % of 1 Mbit/s", 5)
+              r"\(the DBC's budget, [^)]*\): the frame mix does \*\*not\*\* fit a 500 kbit/s "
+              r"bus \(([\d.]+) %\), it takes ([\d.]+) % of 1 Mbit/s", 4)
     printed(per, total / 500.0)
     bits = sum(r * frame_bits(d, worst_case=True) for _, r, d in frames)
     printed(kbit, bits / 1000.0)
-    printed(share, bits / 1e6)
     printed(wc5, 100 * bits / 500e3)
     printed(wc1, 100 * bits / 1e6)
 
@@ -647,15 +646,28 @@ def test_processes_defaults_and_derived_figures() -> None:
     assert int(sync, 16) == ids.SIM_SYNC_ID
     cyc = db.get_message_by_name("CTRL_STATUS").get_signal_by_name("CYCLE_CNT").length
     assert int(grab(text, r"CYCLE_CNT = k \(mod (\d+)\)")[0]) == 2 ** cyc
-    from firmware_py.loop import FixedStepLoop
+    from firmware_py.loop import FixedStepLoop, apply_realtime_setup
     from plant_emulator import app as emu_app
-    fifo_c = inspect.signature(FixedStepLoop.__init__).parameters
-    prio_c = fifo_c["priority"].default if "priority" in fifo_c else None
+    rt = inspect.signature(apply_realtime_setup).parameters
     c_prio, e_prio = grab(text, r"SCHED_FIFO \(controller (\d+), emulator (\d+)\)", 2)
-    if prio_c is not None:
-        assert int(c_prio) == prio_c
+    assert int(c_prio) == rt["priority"].default
     assert int(e_prio) == inspect.signature(emu_app.apply_realtime_priority).parameters[
         "priority"].default
+    printed(grab(text, r"mlockall and (\d+) µs timer slack")[0],
+            rt["timer_slack_ns"].default / 1000)
+    printed(grab(text, r"an emulator stall longer than (\d+) ms pauses the plant")[0],
+            1000 * emu_app.MAX_CATCH_UP_S)
+    margin = inspect.signature(FixedStepLoop.__init__).parameters["deadline_margin"].default
+    printed(grab(text, r"no sample within ([\d.]+) periods of the last cycle")[0], 1.0 + margin)
+    quiet, n_row = grab(text, r"then (\d+) ms after (\d+) in a row\) the emulator takes frames", 2)
+    printed(quiet, 1000 * e.stand_step_s)
+    assert "missed_in_a_row < " + n_row in inspect.getsource(emu_app.EmulatorApp)
+    printed(grab(text, r"until the bus has been quiet for (\d+) ms before it goes on")[0],
+            1000 * e.stand_step_s)
+    from etwrv_can import cliargs
+    assert grab(text, r"a node beyond 0\.\.(\d+)")[0] == "63"
+    assert "NODE_ID = int_range(0, 63)" in inspect.getsource(cliargs)
+    assert "Rewritten every second while running" in text and a.flush_interval_s == 1.0
 
 
 def test_deployment_checklist_figures() -> None:
