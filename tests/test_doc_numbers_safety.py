@@ -500,6 +500,18 @@ def test_can_message_table_against_the_dbc() -> None:
             assert msg.get_signal_by_name(sig).scale == float(scale), (name, sig)
     assert checked >= 25
     text = page("docs/can.md")
+    status = db.get_message_by_name("CTRL_STATUS")
+    overrun = status.get_signal_by_name("OVERRUN_CNT").length
+    for doc in re.findall(r"saturat\w* at (\d+)", text):
+        assert int(doc) == 2 ** overrun - 1
+    from firmware_py import signals
+    assert 1 << int(grab(text, r"RIDER_WARNING \(FAULT_CODE bit (\d+)\)")[0]) == \
+        signals.FAULT_RIDER_WARNING
+    assert int(grab(text, r"has its own status bit, TILTBACK \(bit (\d+)\)")[0]) == \
+        status.get_signal_by_name("TILTBACK").start
+    speed = db.get_message_by_name("RIDER_CMD").get_signal_by_name("SPEED_CMD")
+    assert float(grab(text, r"SPEED_CMD 0/16 s ×0\.001 m/s \[±(\d+)\]")[0]) == speed.maximum == \
+        -speed.minimum
     hb = db.get_message_by_name("Axis0_Heartbeat").cycle_time
     assert f"heartbeats at {1000 // hb} Hz" in page("docs/processes.md")
     # Node IDs: 0…10 from the template, node 11 would hit the IMU frames.
@@ -554,8 +566,10 @@ def test_can_codec_cycle_cost_is_the_tables_sum() -> None:
     assert float(imu) == table["IMU_TX1"][1] and float(enc) == table["Get_Encoder_Estimates"][1]
     assert float(tq) == table["Set_Input_Torque"][0]
     printed(total, 3 * float(imu) + 2 * float(enc) + 2 * float(tq), tol=0.05)
-    for row in re.findall(r"\| ([A-Za-z_0-9]+) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \| "
-                          r"([\d.]+) \| ([\d.]+) \| ([\d.]+) \|", text):
+    rows = re.findall(r"\| ([A-Za-z_0-9]+) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \| "
+                      r"([\d.]+) \| ([\d.]+) \| ([\d.]+) \|", text)
+    assert len(rows) == 6
+    for row in rows:
         oe, od, ce, cd, os_, cs, _ratio = (float(x) for x in row[1:])
         printed(row[5], oe + od, tol=0.011)  # ours e+d
         printed(row[6], ce + cd, tol=0.011)
