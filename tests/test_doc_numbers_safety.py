@@ -820,3 +820,30 @@ def test_faults_case_timing() -> None:
     run = run_lockstep(duration_s=1.0)
     printed(grab(text, r"rides at 0\.8 m/s from ~3\.0 s; ([\d.]+) m/s at 1 s")[0],
             float(run.speed_m_s[-1]))
+
+
+# ---- docs/scenarios.md: the example file and the error lines ---------------------------------
+
+def test_scenarios_example_and_error_lines(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from plant_emulator.scenario import load_scenario
+    raw = (ROOT / "docs/scenarios.md").read_text(encoding="utf-8")
+    example = re.search(r"## Layout\n\n```toml\n(.*?)```", raw, re.S).group(1)
+    (tmp_path / "mine.toml").write_text(example, encoding="utf-8")
+    monkeypatch.chdir(tmp_path)
+    scen = load_scenario("mine.toml")  # the example is a valid file
+    assert scen.yaw_ref_rad(0.0) == pytest.approx(-math.pi / 4)  # "an initial yaw error of pi/4"
+    assert "value = -0.7853981633974483    # an initial yaw error of pi/4" in example
+    lines = re.search(r"## Errors\n.*?```\n(.*?)```", raw, re.S).group(1).splitlines()
+    bodies = {
+        "plant.load_mas_kg": example.replace("load_mass_kg = 20.0", "load_mas_kg = 20.0"),
+        "speed_cmd": re.sub(r"\[speed_cmd\].*?\n\n", "", example, flags=re.S),
+        "initial.pitch_deg": example.replace("pitch_deg = -3.8", "pitch_deg = 45"),
+    }
+    assert len(lines) == len(bodies)
+    for line, (key, body) in zip(lines, bodies.items(), strict=True):
+        assert line.startswith(f"mine.toml: {key}: "), line
+        (tmp_path / "mine.toml").write_text(body, encoding="utf-8")
+        with pytest.raises(ValueError) as err:
+            load_scenario("mine.toml")
+        shown = line.replace("...)", "")
+        assert str(err.value).startswith(shown), (str(err.value), line)
