@@ -392,6 +392,33 @@ def test_safety_fault_table_constants() -> None:
     assert int(grab(text, r"CTRL_STATUS\.TILTBACK, bit (\d+) of the frame")[0]) == tilt.start
 
 
+def test_safety_fault_table_bounds_and_timing_names() -> None:
+    text = page("docs/safety.md")
+    cfg = SafetyConfig()
+    import inspect
+
+    from etwrv_can.dbc import load_database
+    from firmware_py.imu_reader import ImuReader
+    skew = inspect.signature(ImuReader.__init__).parameters["max_skew_s"].default
+    printed(grab(text, r"more than `max_skew_s` = ([\d.]+) ms apart")[0], 1000 * skew)
+    assert "p.t += 0.003  # TX3 arrives 3 ms after TX1" in (ROOT / "tests/test_imu_protocol.py"
+                                                              ).read_text(encoding="utf-8")
+    raw_lines = (ROOT / "docs/safety.md").read_text(encoding="utf-8").splitlines()
+    for row, value in (("IMU lost (IMU_TIMEOUT)", cfg.imu_ride_through_s),
+                       ("encoders lost (ENCODER_TIMEOUT)", cfg.encoder_ride_through_s),
+                       ("both sensors lost (IMU_TIMEOUT + ENCODER_TIMEOUT)",
+                        max(cfg.imu_ride_through_s, cfg.encoder_ride_through_s))):
+        line = next(ln for ln in raw_lines if ln.startswith("| " + row + " |"))
+        cells = [c.strip() for c in re.split(r"(?<!\\)\|", line.strip().strip("|"))]
+        printed(re.match(r"([\d.]+) s", cells[3]).group(1), value)
+    hb_ms = load_database().get_message_by_name("Axis0_Heartbeat").cycle_time
+    printed(grab(text, r"\(≤ (\d+) ms heartbeat period after the error\)")[0], hb_ms)
+    printed(grab(text, r"too_old \(older than ([\d.]+) s\)")[0], cfg.imu_ride_through_s)
+    assert "aged (a sample older than half a period, carried forward)" in text
+    from firmware_py import predictor
+    assert "imu_sample_age_s >= 0.5 * self.period_s" in inspect.getsource(predictor)
+
+
 def test_safety_ride_through_table_names_its_command() -> None:
     """The measured table's caption names the command that prints its figures and its run."""
     text = page("docs/safety.md")
