@@ -419,6 +419,28 @@ def test_safety_fault_table_bounds_and_timing_names() -> None:
     assert "imu_sample_age_s >= 0.5 * self.period_s" in inspect.getsource(predictor)
 
 
+def test_safety_realtime_under_hog_ranges_are_the_data_files() -> None:
+    text = page("docs/safety.md")
+    name = grab(text, r"\[data/(realtime-under-hog-[\d-]+\.txt)\]")[0]
+    runs = re.findall(r"run \d+: exit (\d+), balanced (\w+), max\|pitch\| ([\d.]+) deg, faults "
+                      r"\[\], deadline misses (\d+), load ([\d.]+)",
+                      (ROOT / "docs/data" / name).read_text(encoding="utf-8"))
+    ok, n = grab(text, r"\*\*(\d+) of (\d+) balanced, exit 0, no fault\*\*", 2)
+    assert int(n) == len(runs) == 10
+    assert int(ok) == sum(1 for r in runs if r[0] == "0" and r[1] == "True")
+    p_lo, p_hi, m_lo, m_hi, l_lo, l_hi = grab(
+        text, r"max \|pitch\| ([\d.]+)-([\d.]+)° \(fig3 in lockstep.*?\), (\d+)-(\d+) deadline "
+              r"misses a run, 1-min load average ([\d.]+)-([\d.]+) beside the hogs", 6)
+    pitch = [float(r[2]) for r in runs]
+    misses = [int(r[3]) for r in runs]
+    load = [float(r[4]) for r in runs]
+    printed(p_lo, min(pitch))
+    printed(p_hi, max(pitch))
+    assert (int(m_lo), int(m_hi)) == (min(misses), max(misses))
+    printed(l_lo, min(load))
+    printed(l_hi, max(load), tol=0.051)
+
+
 def test_safety_ride_through_table_names_its_command() -> None:
     """The measured table's caption names the command that prints its figures and its run."""
     text = page("docs/safety.md")
