@@ -731,6 +731,11 @@ def test_processes_defaults_and_derived_figures() -> None:
     assert grab(text, r"a node beyond 0\.\.(\d+)")[0] == "63"
     assert "NODE_ID = int_range(0, 63)" in inspect.getsource(cliargs)
     assert "Rewritten every second while running" in text and a.flush_interval_s == 1.0
+    wait = inspect.signature(FixedStepLoop.__init__).parameters["wait_interval_s"].default
+    printed(grab(text, r"CTRL_STATUS \(INIT\) goes out every ([\d.]+) s")[0], wait)
+    printed(grab(text, r"the stop's cycle runs within ([\d.]+) s")[0], wait)
+    printed(grab(text, r"its axes heartbeat every (\d+) ms")[0],
+            db.get_message_by_name("Axis0_Heartbeat").cycle_time)
 
 
 def test_deployment_checklist_figures() -> None:
@@ -777,6 +782,9 @@ def test_deployment_checklist_figures() -> None:
 
 def test_readme_figures() -> None:
     text = page("README.md")
+    from etwrv_can.busguard import BUS_LOAD_LIMIT
+    assert "(1 Mbit/s: the bus budget at the 500 Hz loop does not fit 500 kbit/s" in text
+    assert configured_bus_load(500.0, 500e3) > BUS_LOAD_LIMIT > configured_bus_load(500.0, 1e6)
     from firmware_py.app_config import AppConfig
     printed(grab(text, r"the controller's `--sync-timeout-s` \((\d+) s of wall time")[0],
             AppConfig().sync_timeout_s)
