@@ -904,3 +904,33 @@ def test_scenarios_example_and_error_lines(tmp_path: Path, monkeypatch: pytest.M
             load_scenario("mine.toml")
         shown = line.replace("...)", "")
         assert str(err.value).startswith(shown), (str(err.value), line)
+
+
+def test_can_value_tables_masks_and_emulator_limits() -> None:
+    import inspect
+
+    from etwrv_can import link
+    from etwrv_can.dbc import load_database
+    from plant_emulator import odrive_axis
+    db = load_database()
+    text = page("docs/can.md")
+
+    def choices(msg: str, sig: str) -> list[tuple[int, str]]:
+        return [(int(k), str(v)) for k, v in
+                db.get_message_by_name(msg).get_signal_by_name(sig).choices.items()]
+
+    def listed(pattern: str) -> list[tuple[int, str]]:
+        return [(int(n), name) for n, name in
+                re.findall(r"(\d+) ([A-Z_]+)", grab(text, pattern)[0])]
+
+    assert listed(r"IMU status nibble \(ours: ([^)]*)\)") == choices("IMU_TX1", "YAW_RATE_STAT")
+    assert listed(r"CTRL_STATUS\.STATE \(([^)]*)\)") == choices("CTRL_STATUS", "STATE")
+    assert listed(r"and TILTBACK \(([^)]*)\)") == choices("CTRL_STATUS", "TILTBACK")
+    assert int(grab(text, r"the node-ID mask (0x[0-9A-F]+)")[0], 16) == link.NODE_MASK
+    gpio_hi, silent = grab(text, r"for GPIO 0…(\d+), silent for (\d+) and up", 2)
+    assert int(gpio_hi) + 1 == int(silent) == odrive_axis.GPIO_COUNT
+    assert "IDs 0…10 only (higher ones collide with the IMU frames" in text
+    imu_lo = db.get_message_by_name("IMU_TX1").frame_id
+    assert (10 << 5 | 0x1F) < imu_lo <= (11 << 5 | 0x1F)  # node 11 reaches the IMU's IDs
+    assert "reboot_time_s: float = " + grab(text, r"`reboot_time_s` \(default ([\d.]+) s")[0] \
+        in inspect.getsource(odrive_axis)
