@@ -934,3 +934,36 @@ def test_can_value_tables_masks_and_emulator_limits() -> None:
     assert (10 << 5 | 0x1F) < imu_lo <= (11 << 5 | 0x1F)  # node 11 reaches the IMU's IDs
     assert "reboot_time_s: float = " + grab(text, r"`reboot_time_s` \(default ([\d.]+) s")[0] \
         in inspect.getsource(odrive_axis)
+
+
+def test_faults_kind_defaults_and_error_lines() -> None:
+    from plant_emulator.faults import KINDS, parse_fault_option, parse_faults
+    text = page("docs/faults.md")
+    err, _ = grab(text, r"\(`(faults\[2\]\.duration_s: must be >= 0 \(got -1\))`; `(--fault)", 2)
+    with pytest.raises(ValueError, match=re.escape(err)):
+        parse_faults([{"kind": "gap"}, {"kind": "gap"}, {"kind": "gap", "duration_s": -1}])
+    opt = grab(text, r"`(--fault 'gap:imu': 'imu' is not key=value)`")[0]
+    with pytest.raises(ValueError, match=re.escape(opt)):
+        parse_fault_option("gap:imu")
+    spoof_err, spoof_state = grab(text, r"`axis_error` \(default MOTOR_FAILED (0x[0-9A-F]+)\) in "
+                                        r"`axis_state` \(default (\d+), CLOSED_LOOP\)", 2)
+    assert KINDS["spoof"].params["axis_error"][1] == int(spoof_err, 16)
+    assert KINDS["spoof"].params["axis_state"][1] == int(spoof_state)
+    from etwrv_can.dbc import load_database
+    hb = load_database().get_message_by_name("Axis0_Heartbeat")
+    assert hb.get_signal_by_name("Axis_State").choices[int(spoof_state)] == "CLOSED_LOOP_CONTROL"
+    assert hb.get_signal_by_name("Axis_Error").choices[int(spoof_err, 16)] == "MOTOR_FAILED"
+    assert KINDS["drive_error"].params["axis_error"][1] == int(
+        grab(text, r"the axis sets Axis_Error \(default (0x[0-9A-F]+)\)")[0], 16)
+    assert KINDS["spike"].params["value"][1] == float(grab(text, r"`value = ([\d.]+)`")[0])
+    assert KINDS["flood"].params["id"][1] == int(grab(text, r"\| `id = (\d+)` \|")[0])
+    assert KINDS["hog"].params["workers"][1] == int(grab(text, r"\| `workers = (\d+)` \|")[0])
+    import inspect
+
+    from etwrv.commands import faults as faults_cmd
+    retries = grab(text, r"\[--retries (\d+)\]")[0]
+    cmd_src = inspect.getsource(faults_cmd)
+    assert f'"--retries", type=int_range(0, 10), default={retries},' in cmd_src
+    tests_src = (ROOT / "tests/test_faults_campaign.py").read_text(encoding="utf-8")
+    bound = grab(text, r"with the drive-error row asserted \(FAULT within (\d+) ms")[0]
+    assert f'reaction_ms"] <= {bound}.0' in tests_src
