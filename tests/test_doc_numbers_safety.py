@@ -691,12 +691,12 @@ def test_processes_defaults_and_derived_figures() -> None:
     printed(rows.replace(" ", ""), app._TRACE_CHUNK)
     printed(secs, app._TRACE_CHUNK * PERIOD_S)
     import inspect
-    alloc = inspect.getsource(__import__("test_app_allocation"))
+    alloc = (ROOT / "tests/test_app_allocation.py").read_text(encoding="utf-8")
     n1, n2 = grab(text, r"after a warm-up, ([\d ]+) whole cycles in RUNNING.*?and ([\d ]+) cycles "
                         r"with every third IMU sample missing", 2)
     assert f"N_CYCLES = {int(n1.replace(' ', '')):_}" in alloc
     assert f"net_blocks(gappy, {int(n2.replace(' ', ''))}," in alloc
-    proto = inspect.getsource(__import__("test_lockstep_protocol"))
+    proto = (ROOT / "tests/test_lockstep_protocol.py").read_text(encoding="utf-8")
     ms = grab(text, r"with a controller that sleeps (\d+) ms in every control step")[0]
     assert f"{int(ms) / 1000}" in proto or f"{int(ms)}e-3" in proto, ms
     hb, truth = grab(text, r"heartbeats at (\d+) Hz, plant truth at (\d+) Hz", 2)
