@@ -967,3 +967,30 @@ def test_faults_kind_defaults_and_error_lines() -> None:
     tests_src = (ROOT / "tests/test_faults_campaign.py").read_text(encoding="utf-8")
     bound = grab(text, r"with the drive-error row asserted \(FAULT within (\d+) ms")[0]
     assert f'reaction_ms"] <= {bound}.0' in tests_src
+
+
+def test_ridethrough_figures_tool_rows_and_bad_argument(
+        capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    """The command safety.md names: its rows cover the table's cases, a bad row name is exit 2
+    with one line, and its observer poles are the ones checked above."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("ridethrough_figures",
+                                                  ROOT / "tools" / "ridethrough_figures.py")
+    assert spec is not None and spec.loader is not None
+    tool = importlib.util.module_from_spec(spec)
+    import sys
+    monkeypatch.setitem(sys.modules, "ridethrough_figures", tool)  # its dataclasses look it up
+    spec.loader.exec_module(tool)
+    names = [r.name for r in tool.ROWS]
+    assert len(names) == len(set(names))
+    for prefix in ("none", "gap-imu-500ms", "imu-lost", "delay-imu-34ms", "encoders-lost",
+                   "rider-disable", "drive-error", "tiltback", "agreement", "observer"):
+        assert any(n.startswith(prefix) for n in names), prefix
+    assert tool.main(["no-such-row"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "no row starts with no-such-row" in err
+    poles = tool.observer_poles_1_s(0.005)
+    text = page("docs/safety.md")
+    p1, p2, p3 = grab(text, r"observer poles ([−\-\d.]+), ([−\-\d.]+), ([−\-\d.]+) s⁻¹", 3)
+    for doc, value in zip((p3, p2, p1), poles, strict=True):
+        printed(doc, value)
