@@ -6,7 +6,7 @@ positive, D the track, R the wheel radius, ω_p the pitch rate):
 so between two samples each wheel and the IMU (gyro: ω_p and r) imply the axle's speed change:
     Δv/R = Δω_L,rel + Δω_p − (D/2R)·Δr = Δω_R,rel + Δω_p + (D/2R)·Δr.
 Physics bounds |Δv| by what ±50 N·m can do: |v̇| ≤ |B2|·C_θ,max + |A23|·sin θ_fall
-(nominal model, firmware_py/predictor.py; 0.147·100 + 32.3·0.5 = 30.9 m/s² on the default
+(nominal model, firmware_py/predictor.py; 0.1466·100 + 32.34·0.5 = 30.8 m/s² on the default
 config), so each wheel must satisfy |Δv/R| ≤ a_max·Δt/R + ``noise_rad_s`` (0.31 rad/s per
 2 ms period plus the noise allowance). A wheel that breaks it alone is dropped for this cycle
 (``left``/``right``); both at once point at their common term, the IMU's gyro (``imu``). A

@@ -75,10 +75,8 @@ def wheel_rate_kalman_gain(a43: float, a23: float, radius_m: float, dt_s: float,
     Process noise: ``accel_noise`` (rad/s² on ω, m/s² on v, white over one period: what the
     learnt disturbance leaves of the model error); measurement noise ``rate_noise_rad_s`` (the
     drive's velocity estimate). With the defaults the observer's poles are about −6.2, −5.7
-    and −0.68 1/s: slow on purpose; measured on fig3 (IMU lost at 0.8 m/s), process noise 0.05
-    and above (observer poles −8 to −51 1/s) gave a torque-saturating oscillation with the
-    FWNN law and a fall within 1-4 s, 0.01 stopped with 380 saturated cycles, 0.005 with
-    none. The Riccati equation is solved once at construction by the structured doubling
+    and −0.68 1/s: slow on purpose; faster observers made the FWNN law saturate and fall
+    (the figures and their command: docs/safety.md, "IMU lost for good"). The Riccati equation is solved once at construction by the structured doubling
     algorithm (numpy; not real-time).
     """
     import numpy as np
