@@ -76,8 +76,9 @@ def wheel_rate_kalman_gain(a43: float, a23: float, radius_m: float, dt_s: float,
     learnt disturbance leaves of the model error); measurement noise ``rate_noise_rad_s`` (the
     drive's velocity estimate). With the defaults the observer's poles are about −6.2, −5.7
     and −0.68 1/s: slow on purpose; faster observers made the FWNN law saturate and fall
-    (the figures and their command: docs/safety.md, "IMU lost for good"). The Riccati equation is solved once at construction by the structured doubling
-    algorithm (numpy; not real-time).
+    (the figures and their command: docs/safety.md, "IMU lost for good"). The Riccati
+    equation is solved once at construction by the structured doubling algorithm (numpy; not
+    real-time).
     """
     import numpy as np
 
