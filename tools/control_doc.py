@@ -5,6 +5,7 @@ so that no number in them is typed by hand:
     python tools/control_doc.py record results [--jobs 2]  # shipped seeds, 3 cases, float+fixed
     python tools/control_doc.py record seeds [--jobs 2]    # fig3/fig4 fwnn+fbfn, seeds 1–40
     python tools/control_doc.py record designs [--jobs 2]  # fig3 fwnn design variants, seeds 1–12
+    python tools/control_doc.py record yawsweep [--jobs 2] # python -m etwrv.sweeps.yaw_gain
     python tools/control_doc.py doc                        # re-render the marked sections
     python tools/control_doc.py check                      # exit 1 when a section is stale
 
@@ -35,7 +36,7 @@ from docrun import ROOT, git, load_summary, loadavg, machine, stamp, utc_now
 
 DATA = ROOT / "docs" / "data"
 PAGES = {"control": ROOT / "docs" / "control.md", "fixed": ROOT / "docs" / "fixed_point.md"}
-GROUPS = ("results", "seeds", "designs")
+GROUPS = ("results", "seeds", "designs", "yawsweep")
 CASES: dict[str, dict[str, float]] = {
     "nominal": {}, "load40": {"load_mass_kg": 40.0}, "friction005": {"ground_friction": 0.05}}
 CASE_TEXT = {"nominal": "+20 kg, b 0.03", "load40": "+40 kg", "friction005": "b = 0.05"}
@@ -96,7 +97,8 @@ def run_one(key: Key) -> dict[str, Any]:
 
 def trace_figures(trace: Any) -> dict[str, float]:
     """What control.md states beyond the metrics, from one run's trace: the pitch estimate's
-    error (rms, max, and when after release), the steady-state torque noise (last second, per
+    error (rms, max, and when after release), the speed estimate's noise (last second, standard
+    deviation of estimate − truth), the steady-state torque noise (last second, per
     wheel, deviation from a centred 50 ms mean, the larger wheel), the yaw overshoot beyond zero
     error and the peak yaw rate."""
     import numpy as np
@@ -112,11 +114,14 @@ def trace_figures(trace: Any) -> dict[str, float]:
         x = np.asarray(trace.column(col))[last]
         dev = x[12:-12] - np.convolve(x, window, "valid")
         noise = max(noise, float(np.sqrt(np.mean(dev * dev))))
+    speed_err = (np.asarray(trace.column("est_speed_m_s"))
+                 - np.asarray(trace.column("speed_m_s")))[last]
     yaw_err = np.asarray(trace.column("yaw_err_rad"))
     return {"pitch_est_err_rms_deg": round(float(np.sqrt(np.mean(err * err))), 4),
             "pitch_est_err_max_deg": round(float(np.abs(err[k])), 4),
             "pitch_est_err_max_at_s": round(float(t[k] - t[0]), 3),
             "torque_noise_rms_nm": round(noise, 3),
+            "speed_est_noise_m_s": round(float(np.std(speed_err)), 5),
             "yaw_overshoot_rad": round(float(max(0.0, -yaw_err.min())) if yaw_err[0] > 0
                                        else float(max(0.0, yaw_err.max())), 5),
             "peak_yaw_rate_rad_s": round(float(np.abs(np.asarray(
@@ -223,8 +228,34 @@ def _tracking(name: str) -> dict[str, Any]:
     return {"scenario": name, **fixed_tracking(name)}
 
 
+def record_yawsweep(jobs: int) -> Path:
+    """Run the yaw-gain sweep (etwrv/sweeps/yaw_gain.py) and commit its rows and its printed
+    summary with their header under docs/data/."""
+    import tempfile
+
+    from docrun import run_recorded
+
+    with tempfile.TemporaryDirectory(prefix="etwrv-yawsweep-") as tmp:
+        out = Path(tmp) / "rows.jsonl"
+        shown = f"python -m etwrv.sweeps.yaw_gain --jobs {jobs} --out rows.jsonl"
+        proc, header = run_recorded([sys.executable, "-m", "etwrv.sweeps.yaw_gain", "--jobs",
+                                     str(jobs), "--out", str(out)], shown)
+        if proc.returncode != 0 or not out.is_file():
+            sys.stderr.write(proc.stderr[-3000:])
+            raise SystemExit(f"control_doc: `{shown}` exited {proc.returncode}; nothing recorded")
+        rows = [json.loads(line) for line in out.read_text(encoding="utf-8").splitlines()]
+    doc = {**header, "group": "yawsweep", "exit_status": proc.returncode,
+           "recorded_by": f"python tools/control_doc.py record yawsweep --jobs {jobs}",
+           "summary_printed": proc.stdout.strip().splitlines()[-1], "rows": rows}
+    path = DATA / f"control-yawsweep-{stamp(header['date_start'])}.json"
+    path.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    return path
+
+
 def record(group: str, jobs: int) -> Path:
     """Run the group's closed loops and commit them with their header under docs/data/."""
+    if group == "yawsweep":
+        return record_yawsweep(jobs)
     start, load_start = utc_now(), loadavg()
     samples = [s for s in (load_start,) if s is not None]
     todo = keys(group)
@@ -273,6 +304,15 @@ def source(name: str, doc: dict[str, Any]) -> str:
             f"[{name}](data/{name})")
 
 
+_SUP = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def sci(x: float, digits: int = 1) -> str:
+    """1.4·10⁻⁶ for 1.36e-06."""
+    mantissa, _, exponent = f"{x:.{digits}e}".partition("e")
+    return f"{mantissa}·10{str(int(exponent)).translate(_SUP)}"
+
+
 def _f(x: Any, fmt: str) -> str:
     return "—" if x is None else fmt.format(x)
 
@@ -294,8 +334,49 @@ def results_table(name: str, doc: dict[str, Any]) -> str:
                      f"{_f(r['speed_rms_err_m_s'], '{:.4f}')} | "
                      f"{_f(r['yaw_settle_s'], '{:.3f}' if r['scenario'] == 'fig4' else '{:.1f}')}"
                      f" | {_f(r['max_abs_torque_nm'], '{:.1f}')} |")
-    lines += ["", f"Measured with {source(name, doc)}."]
+    lines += ["", *results_notes(doc["runs"]), "", f"Measured with {source(name, doc)}."]
     return "\n".join(lines)
+
+
+TARGETS = (("max_abs_pitch_deg", 10.0, "max |θ_p|", "°"), ("speed_settle_s_max", 3.0,
+                                                           "speed settle", " s"),
+           ("speed_rms_err_m_s", 0.03, "speed RMS", " m/s"), ("yaw_settle_s", 2.0,
+                                                             "yaw settle", " s"),
+           ("max_abs_torque_nm", 50.0, "max |C|", " N·m"))
+
+
+def misses(r: dict[str, Any]) -> list[str]:
+    """The issue-4 targets one run misses, in words."""
+    out = [] if r["balanced"] and not r["faults"] else ["not balanced"]
+    for key, limit, text, unit in TARGETS:
+        if r[key] is not None and r[key] > limit:
+            out.append(f"{text} {r[key]:g}{unit} > {limit:g}{unit}")
+    return out
+
+
+def results_notes(runs: Sequence[dict[str, Any]]) -> list[str]:
+    flt = _pick(runs, backend="float")
+    missed = [f"{r['scenario']} {CASE_TEXT[r['case']]} {r['controller']} "
+              f"({', '.join(misses(r))})" for r in flt if misses(r)]
+    fig3 = {r["controller"]: r for r in _pick(flt, scenario="fig3", case="nominal")}
+    fig4 = {r["controller"]: r for r in _pick(flt, scenario="fig4", case="nominal")}
+    walls = {s: [r["wall_time_s"] for r in _pick(flt, scenario=s)] for s in ("fig3", "fig4")}
+    f = fig3["fwnn"]
+    return [
+        "- Runs that miss a target: " + ("; ".join(missed) if missed else "none") + ".",
+        f"- fig3 fwnn: pitch-estimate error {f['pitch_est_err_rms_deg']:.2f}° rms, "
+        f"{f['pitch_est_err_max_deg']:.2f}° max ({f['pitch_est_err_max_at_s']:.2f} s after "
+        f"release); speed-estimate noise {f['speed_est_noise_m_s']:.4f} m/s (standard "
+        "deviation of estimate − truth over the last second).",
+        "- fig3 steady-state torque noise (last second, deviation from a centred 50 ms mean, the "
+        "larger wheel): " + ", ".join(f"{c} {fig3[c]['torque_noise_rms_nm']:.1f}"
+                                      for c in CONTROLLERS) + " N·m rms.",
+        "- fig4 peak yaw rate " + ", ".join(f"{c} {fig4[c]['peak_yaw_rate_rad_s']:.2f}"
+                                            for c in CONTROLLERS) + " rad/s; yaw overshoot "
+        + ", ".join(f"{c} {fig4[c]['yaw_overshoot_rad'] * 1e3:.1f}" for c in CONTROLLERS)
+        + " mrad.",
+        f"- Wall time per run (this machine, while it ran): fig3 {min(walls['fig3']):.1f}–"
+        f"{max(walls['fig3']):.1f} s, fig4 {min(walls['fig4']):.1f}–{max(walls['fig4']):.1f} s."]
 
 
 def fixed_table(name: str, doc: dict[str, Any]) -> str:
@@ -325,7 +406,7 @@ def tracking_table(name: str, doc: dict[str, Any]) -> str:
              f"identical; \\|Δθ̂_p\\| ≤ 10⁻⁵ rad | {f3['step_max_torque_diff_nm']:.3f} N·m (fig3, "
              f"{f3['cycles']} cycles), {f4['step_max_torque_diff_nm']:.3f} N·m (fig4, "
              f"{f4['cycles']} cycles); Δθ̂_p ≤ "
-             f"{max(f3['step_max_pitch_diff_rad'], f4['step_max_pitch_diff_rad']):.1e} rad |",
+             f"{sci(max(f3['step_max_pitch_diff_rad'], f4['step_max_pitch_diff_rad']))} rad |",
              "| Closed loop (each backend drives its own simulation), wheel torque averaged over "
              "50 ms (25 cycles, what the drive follows): RMS / max of the difference | ≤ 0.6 N·m "
              f"/ ≤ 3 N·m | {f3['closed_avg_rms_nm']:.2f} / {f3['closed_avg_max_nm']:.2f} N·m "
@@ -424,11 +505,66 @@ def designs_table(name: str, doc: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def spec_bests(rows: Sequence[dict[str, Any]]) -> list[tuple[tuple[float, float, float],
+                                                             dict[str, Any] | None,
+                                                             dict[str, Any] | None]]:
+    """For each specification of the sweep, the best point of the FWNN and of the FBFN."""
+    import itertools
+
+    from etwrv.sweeps.yaw_gain import OVERSHOOT_RAD, PEAK_RATE_RAD_S, TORQUE_NM, best_under
+
+    return [(spec, best_under(rows, "fwnn", *spec), best_under(rows, "fbfn", *spec))
+            for spec in itertools.product(OVERSHOOT_RAD, PEAK_RATE_RAD_S, TORQUE_NM)]
+
+
+def _point(rows: Sequence[dict[str, Any]], controller: str, ky: float, lim: float = 1.8,
+           k2: float = 40.0) -> dict[str, Any]:
+    return next(r for r in rows if r["controller"] == controller and r["ky"] == ky
+                and r["rate_limit_rad_s"] == lim and r["k2_nm_s_rad"] == k2)
+
+
+def _gains(r: dict[str, Any]) -> str:
+    return f"K_y = {r['ky']:g}, ω_lim = {r['rate_limit_rad_s']:g}, k2 = {r['k2_nm_s_rad']:g}"
+
+
+def yawsweep_summary(name: str, doc: dict[str, Any]) -> str:
+    rows = doc["rows"]
+    bests = spec_bests(rows)
+    wins = [b for b in bests if b[2] is None or (b[1] is not None and
+                                                  b[1]["settle_s"] <= b[2]["settle_s"])]
+    losses = [b for b in bests if b not in wins]
+    lines = [f"<!-- generated by `python tools/control_doc.py doc` from {name} -->",
+             f"- The FWNN is no slower in {len(wins)} of the {len(bests)} specifications."]
+    if losses:
+        lines.append("- The FBFN is faster in " + "; ".join(
+            f"overshoot ≤ {s[0] * 1e3:g} mrad, peak rate ≤ {s[1]:g} rad/s, "
+            f"{'saturation allowed' if s[2] >= 50.0 else 'no saturation'}: "
+            f"{g['settle_s']:.3f} vs {f['settle_s']:.3f} s" for s, f, g in losses
+            if f is not None and g is not None) + ".")
+    s0, f0, g0 = bests[0]
+    lines.append(f"- Strictest specification ({s0[0] * 1e3:g} mrad, {s0[1]:g} rad/s, no "
+                 "saturation): the FWNN reaches "
+                 + (f"{f0['settle_s']:.3f} s at {_gains(f0)}" if f0 else "no point")
+                 + "; the FBFN " + (f"{g0['settle_s']:.3f} s at {_gains(g0)}" if g0 else
+                                    "no point") + ".")
+    for ky in (5.0, 6.0, 7.0):
+        f, g = _point(rows, "fwnn", ky), _point(rows, "fbfn", ky)
+        lines.append(f"- K_y = {ky:g}, ω_lim = 1.8, k2 = 40 (worst of the three cases): FWNN "
+                     f"{f['settle_s']:.3f} s, overshoot {f['overshoot_rad'] * 1e3:.1f} mrad, peak "
+                     f"rate {f['peak_rate_rad_s']:.2f} rad/s; FBFN {g['settle_s']:.3f} s, "
+                     f"{g['overshoot_rad'] * 1e3:.1f} mrad, {g['peak_rate_rad_s']:.2f} rad/s.")
+    wall = doc.get("wall_time_s")
+    lines += ["", f"Measured with {source(name, doc)}"
+              + (f"; {wall / 60:.1f} min wall time." if wall else ".")]
+    return "\n".join(lines)
+
+
 SECTIONS: dict[str, tuple[str, str, Callable[[str, dict[str, Any]], str]]] = {
     # section name: (page, group, renderer)
     "results": ("control", "results", results_table),
     "seeds": ("control", "seeds", seeds_summary),
     "designs": ("control", "designs", designs_table),
+    "yawsweep": ("control", "yawsweep", yawsweep_summary),
     "fixed-tracking": ("fixed", "results", tracking_table),
     "fixed-metrics": ("fixed", "results", fixed_table),
 }
