@@ -169,3 +169,19 @@ def test_physics_quotes_the_lockstep_fig3_end_lean() -> None:
     newest = sorted(DATA.glob("compare-fig3-lockstep-*.json"))[-1]
     for m in json.loads(newest.read_text(encoding="utf-8"))["compare"]:
         near(lean, m["final_abs_pitch_deg"])
+
+
+def test_fixed_tracking_bounds_are_the_asserted_ones() -> None:
+    import sys
+
+    sys.path.insert(0, str(REPO / "tests"))
+    import test_fixed_step as t
+
+    section = TOOL.render("fixed-tracking")
+    assert f"≤ {t.OPEN_LOOP_BOUND_NM:g} N·m; fault bits identical" in section
+    assert (f"≤ {t.CLOSED_LOOP_AVG_RMS_BOUND_NM:g} N·m / ≤ {t.CLOSED_LOOP_AVG_MAX_BOUND_NM:g} N·m"
+            in section)
+    assert f"≤ {t.CHAOS_FACTOR:g} × the sensitivity" in section
+    assert f"averaged over {t.AVG_CYCLES * 2} ms ({t.AVG_CYCLES} cycles" in section
+    (mirror,) = grab(FIXED, r"the step-by-step tracking test fails \(bound\s+NUM N·m\)")
+    assert float(mirror) == t.OPEN_LOOP_BOUND_NM

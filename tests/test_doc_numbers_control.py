@@ -105,8 +105,9 @@ def test_zero_dynamics_of_the_papers_surface_and_of_the_design() -> None:
     lin = nominal()
     (k,) = grab(CONTROL, r"M·g·L/\(det M·R\) > 0 \(NUM here\)")
     near(k, lin.A43 * lin.B2 - lin.A23 * lin.B4)
-    r1, r2, kp2, delta, a = grab(
-        CONTROL, r"The paper's r1 = NUM, r2 = NUM \(ratio [−-]\d+\), k_p2 = NUM: Δ = NUM, a = NUM")
+    r1, r2, ratio_paper, kp2, delta, a = grab(
+        CONTROL, r"The paper's r1 = NUM, r2 = NUM \(ratio NUM\), k_p2 = NUM: Δ = NUM, a = NUM")
+    near(ratio_paper, value(r2) / value(r1))
     d, a_true, _, poles = _zero_dynamics(value(r1), value(r2), value(kp2))
     near(delta, d)
     near(a, a_true)
@@ -339,6 +340,18 @@ def test_boundary_layer_projection_and_initialisation() -> None:
     assert value(spread) == cfg.init_center_spread
 
 
+def test_small_derived_figures() -> None:
+    lin, cfg = nominal(), ControlConfig()
+    (per_rad,) = grab(CONTROL, r"a = \(A23 − B2·A43/B4\)·θ_p ≈ NUM·θ_p here")
+    near(per_rad, lin.A23 - lin.B2 * lin.A43 / lin.B4)
+    (scale,) = grab(CONTROL, r"\(r1 = 1, NUM× the paper's scale\)")
+    assert value(scale) == cfg.r1 / 0.01
+    (k6,) = grab(FIXED, r"high gain \(K6 = NUM N·m·s/rad\)")
+    assert value(k6) == cfg.k6_nm_s_rad
+    (c_limit,) = grab(CONTROL, r"inside the ±NUM N·m C_θ limit")
+    assert value(c_limit) == 2 * cfg.torque_limit_nm  # C_θ is clipped to ±2·T_max
+
+
 def test_lqr_weights_are_the_designs() -> None:
     from etwrv.runners import lqr_design
 
@@ -438,6 +451,17 @@ def test_fall_from_minus_3_8_degrees() -> None:
     near(t_lin, math.acosh(th_end / abs(th0)) / math.sqrt(linearize(VehicleParams()).A43))
 
 
+def test_the_physics_tests_assert_the_stated_tolerances() -> None:
+    source = (ROOT / "tests" / "test_physics_dynamics.py").read_text(encoding="utf-8")
+    tol, span = grab(PHYSICS, r"conserved without friction, inputs and disturbances \(tested to "
+                              r"(\d+e-\d+) over NUM s")
+    assert f"for _ in range(int({float(span)} / DT))" in source
+    assert f"assert worst / abs(e0) < {tol}" in source
+    t0, tol0, t1, tol1 = grab(PHYSICS, r"\(NUM s without friction to (\d+e-\d+) rad, NUM s with "
+                                       r"friction to (\d+e-\d+) rad")
+    assert f"[(0.0, {float(t0)}, {tol0}), (0.03, {float(t1)}, {tol1})]" in source
+
+
 def test_steady_lean_and_the_papers_steady_speed() -> None:
     p = VehicleParams().with_load(20.0)
     deg, torque, acc = grab(PHYSICS, r"At NUM°, Table I \+ 20 kg: C_θ = NUM N·m,\s+v̇ = NUM m/s²")
@@ -484,7 +508,8 @@ def test_drive_and_imu_figures() -> None:
     near(grange, ACCEL_RANGE_M_S2 / 9.80665)
     near(rlsb, math.degrees(RATE_LSB_RAD_S))
     near(glsb, ACCEL_LSB_M_S2 / 9.80665)
-    (stop,) = grab(PHYSICS, r"`pitch_stop_rad` \(default NUM rad ≈ \d+°\)")
+    stop, stop_deg = grab(PHYSICS, r"`pitch_stop_rad` \(default NUM rad ≈ NUM°\)")
+    near(stop_deg, math.degrees(value(stop)))
     from plant_emulator.dynamics import Vehicle
 
     assert value(stop) == inspect.signature(Vehicle).parameters["pitch_stop_rad"].default

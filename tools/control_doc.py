@@ -443,6 +443,11 @@ def paired(doc: dict[str, Any], scenario: str, case: str, key: str = "speed_rms_
     return [by[("fwnn", s)] - by[("fbfn", s)] for s in sorted({s for _, s in by})]
 
 
+def _signed(x: float, digits: int = 2) -> str:
+    """+0.25 or −0.08 (a real minus sign)."""
+    return f"{x:+.{digits}f}".replace("-", "−")
+
+
 def _seed_range(rs: Sequence[dict[str, Any]]) -> str:
     seeds = sorted(r["seed"] for r in rs)
     return f"{seeds[0]}–{seeds[-1]}"
@@ -484,7 +489,7 @@ def seeds_summary(name: str, doc: dict[str, Any]) -> str:
         cells, bounds = [], []
         for case in CASES:
             mean, se = _mean_se(paired(doc, scenario, case))
-            cells.append(f"{mean * 1e3:+.2f} ± {se * 1e3:.2f} mm/s")
+            cells.append(f"{_signed(mean * 1e3)} ± {se * 1e3:.2f} mm/s")
             bounds.append((mean + 2 * se) * 1e3)
             if worst is None or mean > worst[0]:
                 worst = (mean, scenario, case, se)
@@ -495,9 +500,9 @@ def seeds_summary(name: str, doc: dict[str, Any]) -> str:
     avg = {c: statistics.mean(r["speed_rms_err_m_s"] * 1e3 for r in _pick(
         runs, scenario=scenario, case=case, controller=c)) for c in ("fwnn", "fbfn")}
     lines += ["", f"The largest difference: {scenario} {CASE_TEXT[case]}, "
-              f"{mean * 1e3:+.2f} ± {se * 1e3:.2f} mm/s ({mean / se:.1f} standard errors; mean "
+              f"{_signed(mean * 1e3)} ± {se * 1e3:.2f} mm/s ({mean / se:.1f} standard errors; mean "
               f"RMS fwnn {avg['fwnn']:.2f}, fbfn {avg['fbfn']:.2f} mm/s, "
-              f"{100 * (avg['fwnn'] / avg['fbfn'] - 1):+.1f} %).",
+              f"{_signed(100 * (avg['fwnn'] / avg['fbfn'] - 1), 1)} %).",
               "", f"Measured with {source(name, doc)}."]
     return "\n".join(lines)
 
