@@ -422,6 +422,17 @@ def test_yaw_sweep_grid_is_the_sweeps() -> None:
                           * len(yaw_gain.TORQUE_NM))
 
 
+def test_the_seed_test_asserts_the_stated_margins() -> None:
+    source = (ROOT / "tests" / "test_fwnn_vs_fbfn.py").read_text(encoding="utf-8")
+    pitch, settle = grab(CONTROL, r"`tests/test_fwnn_vs_fbfn\.py` asserts ≤ NUM° and ≤ NUM s\s+on "
+                                  r"every seed")
+    assert f'm["max_abs_pitch_deg"] <= {pitch}' in source
+    assert f'm["speed_settle_s_max"] <= {settle}' in source
+    assert "SEEDS = {\"fig3\": range(1, 41), \"fig4\": range(1, 41)}" in source
+    (torque,) = grab(CONTROL, r"the speed integral carries the ≈ NUM N·m disturbance compensation")
+    near(torque, _static_lean(nominal())[1])  # −32.65, printed to the unit
+
+
 def test_speed_rms_margin() -> None:
     sys.path.insert(0, str(ROOT / "tests"))
     from test_fwnn_vs_fbfn import MARGIN_M_S
