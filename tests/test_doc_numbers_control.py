@@ -175,7 +175,7 @@ def test_the_lean_the_disturbances_need() -> None:
     near(static, math.degrees(th))
     near(per_rad, k_a)
     (left,) = grab(CONTROL, r"leave about NUM° for all transients")
-    near(left, 10.0 - abs(value(static)) - value(extra), slack=2.0)
+    near(left, 10.0 - abs(value(static)) - value(extra))
 
 
 def test_flat_output_constants_and_the_configured_ones() -> None:
@@ -234,7 +234,7 @@ def test_pole_placement_maps_to_the_gains_and_the_poles() -> None:
     fast, re_c, im_c, wn, zeta, slow = grab(
         CONTROL, r"\*\*NUM, NUM ± NUMj \(ω_n = NUM, ζ = NUM\), NUM\*\*")
     p20 = poles(20.0)
-    near(fast, p20[0].real, slack=2.0)  # printed to the unit
+    near(fast, p20[0].real)
     near(slow, p20[1].real)
     near(re_c, p20[2].real)
     near(im_c, abs(p20[2].imag))
@@ -458,7 +458,7 @@ def test_fall_from_minus_3_8_degrees() -> None:
             veh.step(0.0, 0.0, dt, substeps=1)
             t += dt
         assert veh.state[2] < 0.0  # backwards
-        near(printed, t - dt / 2, slack=1.5)
+        near(printed, t - dt / 2)
     near(t_lin, math.acosh(th_end / abs(th0)) / math.sqrt(linearize(VehicleParams()).A43))
 
 
@@ -481,7 +481,7 @@ def test_steady_lean_and_the_papers_steady_speed() -> None:
     (vss,) = grab(PHYSICS, r"it is ≈ NUM m/s at 3\.8°")
     lin = linearize(p)
     near(vss, (lin.B2 * lin.A43 - lin.A23 * lin.B4) / (lin.A22 * lin.B4)
-         * math.sin(math.radians(3.8)), slack=1.2)
+         * math.sin(math.radians(3.8)), )
 
 
 def test_paper_disturbance_mapping() -> None:
@@ -564,12 +564,12 @@ def test_q_formats() -> None:
 
     r24, res24 = grab(FIXED, r"\| \*\*Q8\.24\*\* \| ±NUM, NUM·10⁻⁸ \|")
     r16, res16 = grab(FIXED, r"\| \*\*Q16\.16\*\* \| ±NUM, NUM·10⁻⁵ \|")
-    near(r24, q.Q_MAX / 2**24, slack=2.0)
+    near(r24, q.Q_MAX / 2**24)
     near(res24, 2**-24 / 1e-8)
-    near(r16, q.Q_MAX / 2**16, slack=2.0)
+    near(r16, q.Q_MAX / 2**16)
     near(res16, 2**-16 / 1e-5)
     (g,) = grab(FIXED, r"accelerations \[m/s²\] \(so ±NUM g\)")
-    near(g, 128 / 9.80665, slack=2.0)
+    near(g, 128 / 9.80665)
     n_tables, entries, size, kb = grab(FIXED, r"tables NUM × NUM entries × NUM B ≈ NUM KB")
     assert value(entries) == len(q.SIN_TABLE) == len(q.ATAN_TABLE) == (1 << q.TABLE_BITS) + 1
     near(kb, value(n_tables) * value(entries) * value(size) / 1000)
