@@ -89,7 +89,8 @@ def run_one(key: Key) -> dict[str, Any]:
 
     name, case, controller, seed, backend, design = key
     sc = _scenario(name, case, seed)
-    cfg = dataclasses.replace(default_control_config(sc, controller), **DESIGNS[design][1])
+    overrides: dict[str, Any] = dict(DESIGNS[design][1])
+    cfg = dataclasses.replace(default_control_config(sc, controller), **overrides)
     result = run_inprocess(sc, controller, config=cfg, backend=backend)
     m = compute_metrics(result.trace, sc, "inprocess", controller, faults=result.faults)
     return {"scenario": name, "case": case, "controller": controller, "seed": seed,
@@ -218,10 +219,10 @@ def keys(group: str) -> list[Key]:
                 for c in CONTROLLERS for be in (("float", "fixed") if c == "fwnn" and
                                                 case == "nominal" else ("float",))]
     if group == "seeds":
-        return [(s, case, c, seed, "float", DEFAULT_DESIGN) for s in ("fig3", "fig4")
-                for case in CASES for c in ("fwnn", "fbfn") for seed in SEEDS] + [
-            ("fig3", case, "lqr", seed, "float", DEFAULT_DESIGN) for case in CASES
-            for seed in DESIGN_SEEDS]
+        seeds: list[Key] = [(s, case, c, seed, "float", DEFAULT_DESIGN) for s in ("fig3", "fig4")
+                            for case in CASES for c in ("fwnn", "fbfn") for seed in SEEDS]
+        return seeds + [("fig3", case, "lqr", seed, "float", DEFAULT_DESIGN) for case in CASES
+                        for seed in DESIGN_SEEDS]
     return [("fig3", case, "fwnn", seed, "float", d) for d in range(len(DESIGNS))
             for case in CASES for seed in DESIGN_SEEDS]
 
