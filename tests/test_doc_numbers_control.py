@@ -115,7 +115,7 @@ def test_zero_dynamics_of_the_papers_surface_and_of_the_design() -> None:
     near(p_up, max(p.real for p in poles))
     near(p_down, min(p.real for p in poles))
     ratio, q1, q2 = grab(CONTROL,
-                         r"this project's r2/r1 = NUM the manifold poles are NUM and NUM /s")
+                         r"this project's r2/r1 = NUM the manifold\s+poles are NUM and NUM /s")
     cfg = ControlConfig()
     near(ratio, cfg.r2 / cfg.r1)
     poles = sorted(p.real for p in _zero_dynamics(cfg.r1, cfg.r2, cfg.kp2)[3])
@@ -192,7 +192,7 @@ def test_flat_output_constants_and_the_configured_ones() -> None:
     assert value(cfg_kappa) == cfg.ref_flat_rate_gain_m_rad
     assert abs(cfg.ref_accel_per_lean_m_s2_rad / k_a - 1) < 0.002  # the model's, rounded
     assert abs(cfg.ref_flat_rate_gain_m_rad / kappa - 1) < 0.002
-    a, k, lean = grab(CONTROL, r"static \+ NUM/NUM rad = static \+ NUM°")
+    a, k, lean = grab(CONTROL, r"static \+ NUM/NUM rad = static \+\s+NUM°")
     assert value(a) == cfg.accel_limit_m_s2 and value(k) == cfg.ref_accel_per_lean_m_s2_rad
     near(lean, math.degrees(value(a) / value(k)))
     (moves,) = grab(CONTROL, r"from 0\.33 to\s+0\.32 m/s², which moves the braking lean by NUM°")
@@ -255,7 +255,7 @@ def test_braking_bound() -> None:
     from test_control_braking_bound import DT_S, braking_feasible
 
     t10, b10, t975, b975, t95, b95 = grab(
-        CONTROL, r"the shortest settle is \*\*NUM s at \|θ_p\| ≤ NUM°\*\*, NUM s at NUM°, NUM s "
+        CONTROL, r"the shortest settle is \*\*NUM s at \|θ_p\| ≤ NUM°\*\*, NUM s at NUM°, NUM s\s+"
                  r"at NUM°")
     for t, b in ((t10, b10), (t975, b975), (t95, b95)):
         bound = math.radians(value(b))
@@ -338,6 +338,34 @@ def test_boundary_layer_projection_and_initialisation() -> None:
                                     r"\(1 ± NUM\)/range")
     assert f"rng.uniform(-{w0}, {w0})" in source and f"1.0 + rng.uniform(-{dil}, {dil})" in source
     assert value(spread) == cfg.init_center_spread
+
+
+def test_the_setup_the_figures_were_measured_with() -> None:
+    from etwrv.analysis.metrics import YAW_BAND_RAD
+    from plant_emulator.drive import DriveParams
+    from plant_emulator.plant import PLANT_SUBSTEPS
+
+    sc, d = load_scenario("fig3"), DriveParams()
+    plant_hz, sub, ctrl_hz, cpr, lag, limit = grab(
+        CONTROL, r"measured in-process \(plant NUM Hz × NUM RK4 sub-steps,\s+controller NUM Hz, "
+                 r"IMU model with bias/noise/quantisation, encoder NUM cpr with the drive's PLL\s+"
+                 r"velocity, NUM ms current-loop lag, ±NUM N·m per wheel\)")
+    assert value(plant_hz) == value(ctrl_hz) == sc.control_rate_hz
+    assert value(sub) == PLANT_SUBSTEPS and value(cpr) == d.counts_per_rev
+    assert value(lag) / 1e3 == d.time_constant_s
+    assert value(limit) == d.current_limit_a * d.torque_constant_nm_per_a
+    assert value(limit) == ControlConfig().torque_limit_nm
+    (start,) = grab(CONTROL, r"Released\s+from NUM° it then brings the lean back")
+    assert value(start) == sc.initial.pitch_deg
+    (band,) = grab(CONTROL, r"the FBFN's yaw overshoot crosses the NUM rad band edge")
+    assert abs(value(band)) == YAW_BAND_RAD
+    (pct,) = grab(CONTROL, r"the model's 8\.03 and 1\.128 rounded up by NUM %")
+    lin = nominal()
+    cfg = ControlConfig()
+    near(pct, 100 * max(cfg.ref_accel_per_lean_m_s2_rad / (lin.A23 - lin.A43 * lin.B2 / lin.B4),
+                        cfg.ref_flat_rate_gain_m_rad / (-lin.B2 / lin.B4)) - 100)
+    (nominal_gain,) = grab(CONTROL, r"where −A43/B4 is \d+ instead of NUM\)")
+    near(nominal_gain, -lin.A43 / lin.B4)
 
 
 def test_small_derived_figures() -> None:

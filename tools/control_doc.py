@@ -500,6 +500,15 @@ def seeds_summary(name: str, doc: dict[str, Any]) -> str:
     mean, scenario, case, se = worst
     avg = {c: statistics.mean(r["speed_rms_err_m_s"] * 1e3 for r in _pick(
         runs, scenario=scenario, case=case, controller=c)) for c in ("fwnn", "fbfn")}
+    few = [(sc, case, _mean_se(paired(doc, sc, case)[:12])) for sc in ("fig3", "fig4")
+           for case in CASES]
+    failed = [f"{sc} {CASE_TEXT[case]} ({(m + 2 * e) * 1e3:.2f} mm/s)"
+              for sc, case, (m, e) in few if (m + 2 * e) * 1e3 > 0.5]
+    lines += ["", "Over seeds 1–12 alone, mean + 2·SE is "
+              f"{min((m + 2 * e) * 1e3 for _, _, (m, e) in few):.2f}–"
+              f"{max((m + 2 * e) * 1e3 for _, _, (m, e) in few):.2f} mm/s and the bound fails in "
+              f"{len(failed)} of {len(few)} cases" + (": " + ", ".join(failed) if failed else "")
+              + "."]
     lines += ["", f"The largest difference: {scenario} {CASE_TEXT[case]}, "
               f"{_signed(mean * 1e3)} ± {se * 1e3:.2f} mm/s ({mean / se:.1f} standard errors; mean "
               f"RMS fwnn {avg['fwnn']:.2f}, fbfn {avg['fbfn']:.2f} mm/s, "
