@@ -564,12 +564,15 @@ def _call_defaults(block: str, name: str) -> dict[str, str]:
 def test_api_block_states_the_dataclass_defaults() -> None:
     from plant_emulator.bench import bench_plant
     from plant_emulator.drive import DriveParams
+    from plant_emulator.dynamics import Vehicle
     from plant_emulator.imu import ImuParams
 
     block = PHYSICS.partition("## API")[2]
     checked = 0
     for name, cls in (("VehicleParams", VehicleParams), ("DriveParams", DriveParams),
-                      ("ImuParams", ImuParams), ("bench_plant", bench_plant)):
+                      ("ImuParams", ImuParams), ("bench_plant", bench_plant),
+                      (r"Vehicle", Vehicle), (r"veh\.set_state", Vehicle.set_state),
+                      (r"veh\.step", Vehicle.step)):
         params = inspect.signature(cls).parameters
         for key, printed in _call_defaults(block, name).items():
             default = params[key].default
@@ -581,7 +584,13 @@ def test_api_block_states_the_dataclass_defaults() -> None:
             else:
                 assert default == float(printed), (name, key, printed, default)
             checked += 1
-    assert checked >= 30
+    assert checked >= 38
+    friction, axle = grab(PHYSICS, r"\(`ground_friction`, default NUM\).*?\(`axle_friction`, "
+                                   r"default NUM\)".replace(".*?", "(?s:.*?)"))
+    assert (value(friction), value(axle)) == (VehicleParams().ground_friction,
+                                              VehicleParams().axle_friction)
+    (sub,) = grab(PHYSICS, r"\(`Vehicle\.step\(C_L, C_R, dt, substeps=NUM\)`")
+    assert value(sub) == inspect.signature(Vehicle.step).parameters["substeps"].default
 
 
 # ---------------------------------------------------------------- fixed_point.md
@@ -622,6 +631,11 @@ def test_stated_table_bounds_are_the_asserted_ones() -> None:
                + grab(FIXED, r"linear interpolation \| ≤ NUM·10⁻⁶ rad \|"))
     assert (value(e) * 1e-6, value(s) * 1e-6, value(a) * 1e-6) == pytest.approx(
         (q.EXP_ERROR_BOUND, q.SIN_ERROR_BOUND, q.ATAN_ERROR_BOUND))
+
+
+def test_half_an_lsb() -> None:
+    (half,) = grab(FIXED, r"plus half an LSB of Q8\.24 \(NUM·10⁻⁸\)")
+    near(half, 2**-25 / 1e-8)
 
 
 def test_error_analysis_figures() -> None:
