@@ -404,8 +404,12 @@ def test_estimator_section() -> None:
     assert (value(x), value(z)) == (cfg.imu_mount_x_m, cfg.imu_mount_z_m)
     (filt,) = grab(CONTROL, r"the\s+NUM ms-filtered derivatives")
     assert value(filt) / 1e3 == cfg.accel_filter_time_constant_s
-    acc, tilt = grab(CONTROL, r"a NUM m/s²\s+acceleration reads as NUM° of tilt")
+    acc, tilt, corrected = grab(CONTROL, r"a NUM m/s²\s+acceleration reads as NUM° of tilt "
+                                         r"\(tested: < NUM° with it\)")
     near(tilt, math.degrees(math.atan(value(acc) / 9.80665)))
+    estimator_test = (ROOT / "tests" / "test_estimator.py").read_text(encoding="utf-8")
+    assert f"assert abs(est.pitch_rad) < math.radians({corrected})" in estimator_test
+    assert f"a = {value(acc)}" in estimator_test
     w1, w2 = grab(CONTROL, r"Yaw rate: NUM·gyro \+ NUM·odometry")
     assert value(w1) == cfg.yaw_gyro_weight and value(w2) == 1 - cfg.yaw_gyro_weight
     (sat,) = grab(CONTROL, r"odometry alone while the gyro reads\s+at ≥ NUM °/s")
