@@ -5,7 +5,8 @@ linearised plant (+20 kg, b = 0.03) and of the f2 = f4 = 0.5 disturbance, |C_θ|
 starting at rest in the 0.8 m/s cruise equilibrium and ending in the equilibrium at rest; the
 settle time is the first T after which |v| ≤ 0.04 m/s holds (1 s checked). Feasibility of a
 given T is a linear program (states and torques as variables, ZOH steps of 20 ms); the minimum T
-is found by bisection: 1.99 s at 10°, 2.57 s at 9.5°. So the 10° / 3.0 s pair of targets is not
+is found by bisection on the 20 ms grid: 2.00 s at 10°, 2.58 s at 9.5° (docs/control.md
+checks its figures against this program: tests/test_doc_numbers_control.py). So the 10° / 3.0 s pair of targets is not
 excluded by physics, but the margin is small for a feedback law that does not know the
 disturbance: the shipped design reaches 9.90° / 2.83 s (docs/control.md §7).
 """
@@ -105,6 +106,6 @@ def test_the_disturbance_needs_the_documented_lean() -> None:
 def test_ten_degrees_and_three_seconds_are_not_excluded_by_physics() -> None:
     t10 = minimum_settle_s(10.0)
     t95 = minimum_settle_s(9.5)
-    assert t10 < 3.0  # 1.99 s measured
-    assert t10 < t95 < 3.0  # a tighter lean budget costs time (2.57 s at 9.5°)
+    assert t10 < 3.0  # 2.00 s (docs/control.md)
+    assert t10 < t95 < 3.0  # a tighter lean budget costs time (2.58 s at 9.5°)
     assert not braking_feasible(1.0, math.radians(10.0))

@@ -4,9 +4,9 @@ yaw_settle_s", in both scenarios and the +40 kg and friction 0.05 cases).
 The two controllers differ only in the basis (Mexican hat against Gaussian): same gains, rates,
 initial parameters and reference shaping (docs/control.md section 7).
 
-- Yaw settle: with the default K_y = 7 the FWNN settles faster (0.54 s against 0.70 s in every
-  case, and on every one of 40 noise seeds); with the paper's K_y = 5 the FBFN does (0.57 s
-  against 0.69 s). Both orders are asserted, through the sweep's own code
+- Yaw settle: with the default K_y = 7 the FWNN settles faster (docs/control.md's table has
+  the figures, from a committed run), in every case and on every one of 40 noise seeds; with
+  the paper's K_y = 5 the FBFN does. Both orders are asserted, through the sweep's own code
   (etwrv/sweeps/yaw_gain.py) too, so the claims in docs/control.md section 7 stay checked.
 - fig3's pitch and settle targets on every one of 40 noise seeds, with a margin (≤ 9.97°,
   ≤ 2.95 s), for both networks.

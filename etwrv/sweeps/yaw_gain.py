@@ -7,7 +7,8 @@ each controller reaches with its own gains.
 
     python -m etwrv.sweeps.yaw_gain [--jobs 2] [--out rows.jsonl]
 
-The whole grid is 168 points × 3 cases × 2 controllers, 3.5 min with --jobs 2 on the 2-core VM.
+The whole grid is 168 points × 3 cases × 2 controllers (its wall time: docs/control.md, with
+the committed run).
 """
 
 from __future__ import annotations
