@@ -6,9 +6,9 @@ starting at rest in the 0.8 m/s cruise equilibrium and ending in the equilibrium
 settle time is the first T after which |v| ≤ 0.04 m/s holds (1 s checked). Feasibility of a
 given T is a linear program (states and torques as variables, ZOH steps of 20 ms); the minimum T
 is found by bisection on the 20 ms grid: 2.00 s at 10°, 2.58 s at 9.5° (docs/control.md
-checks its figures against this program: tests/test_doc_numbers_control.py). So the 10° / 3.0 s pair of targets is not
-excluded by physics, but the margin is small for a feedback law that does not know the
-disturbance: the shipped design reaches 9.90° / 2.83 s (docs/control.md §7).
+checks its figures against this program: tests/test_doc_numbers_control.py). So the 10° /
+3.0 s pair of targets is not excluded by physics, but the margin is small for a feedback law
+that does not know the disturbance (the shipped design's figures: docs/control.md §7).
 """
 
 from __future__ import annotations
