@@ -14,6 +14,7 @@ time up to ``retries`` repeats of a case that was invalid (something tripped bef
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -170,6 +171,11 @@ def run_faulted(
                 procs.stop()
             if emu is not None:
                 info["emulator_exit"] = _stop(emu)
+            if info["controller_exit_early"] is None and _signalled(procs, "controller"):
+                # Signalled by the case: its own exit is the result, however late a loaded
+                # host lets it finish writing (the emulator may end first); not _stop's TERM.
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    info["controller_exit_early"] = ctrl.wait(timeout=10.0)
             info["controller_exit"] = _stop(ctrl)
             recorder.stop()
             recorder.close_bus()
@@ -227,6 +233,13 @@ def run_with_faults(scenario: Scenario, faults: Sequence[FaultSpec], mode: str,
     metrics["controller_exit_early"] = info["controller_exit_early"]
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1, default=str))
     return metrics
+
+
+def _signalled(procs: ProcessFaults | None, target: str) -> bool:
+    """True when the case's process faults started a signal (kill) on ``target``."""
+    return procs is not None and any(
+        e.get("event") == "start" and e.get("kind") == "kill" and e.get("target") == target
+        for e in procs.events)
 
 
 def run_case(case: Case, mode: str, out_root: Path, retries: int = 2,
