@@ -114,8 +114,11 @@ def test_the_probes_catch_allocation_and_numpy() -> None:
     assert net_blocks(lambda: transient.append([1, 2]), n, warmup=0) == 0  # not project code
     # A state that grows by one project-made number per call is a leak, not state churn.
     state: list[float] = []
-    grow = lambda: state.append(bus_load([(len(state), 8)], 1e6))  # noqa: E731  # a new float
-    assert net_blocks(grow, n, warmup=0, roots=[state]) >= n
+    # (a rate of len + 1 Hz: a rate of 0 gives a load of 0.0, which may be a shared constant)
+    grow = lambda: state.append(bus_load([(len(state) + 1, 8)], 1e6))  # noqa: E731  # a new float
+    # A float taken from CPython's float free list (at most 100 floats) is no new block, so a
+    # leak of floats is seen as at least n - 100 blocks (seen once: 199 of 200, test order).
+    assert net_blocks(grow, 2 * n, warmup=0, roots=[state]) >= 2 * n - 100
     per_step, offenders = numpy_use(lambda: np.zeros(3), 10, [])
     assert per_step >= 1.0 and offenders
     per_step, _ = numpy_use(lambda: None, 10, [np.zeros(2)])

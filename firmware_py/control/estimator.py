@@ -31,16 +31,7 @@ class StateEstimator:
 
     def __init__(self, config: ControlConfig) -> None:
         self.cfg = config
-        self.pitch_rad = 0.0
-        self.pitch_rate_rad_s = 0.0
-        self.speed_m_s = 0.0
-        self.yaw_rad = 0.0
-        self.yaw_rate_rad_s = 0.0
-        self.accel_m_s2 = 0.0
-        self.pitch_acc_rad_s2 = 0.0
-        self.initialised = False
-        self._last_speed = 0.0
-        self._last_rate = 0.0
+        self.reset()
 
     def reset(self) -> None:
         """Forget everything; the next update re-initialises the tilt from the accelerometer."""

@@ -43,16 +43,7 @@ class FixedStateEstimator:
         self.gyro_weight = check_fits("yaw_gyro_weight", c.yaw_gyro_weight, FRAC24)
         self.gyro_saturation = check_fits("gyro_saturation_rad_s", c.gyro_saturation_rad_s,
                                           FRAC24)
-        self.pitch = 0
-        self.pitch_rate = 0
-        self.speed = 0
-        self.yaw = 0
-        self.yaw_rate = 0
-        self.accel = 0
-        self.pitch_acc = 0
-        self.initialised = False
-        self._last_speed = 0
-        self._last_rate = 0
+        self.reset()
 
     def reset(self) -> None:
         """Forget everything; the next update re-initialises the tilt from the accelerometer."""
