@@ -16,7 +16,7 @@ track the float backend's within the stated bounds (docs/fixed_point.md):
 from __future__ import annotations
 
 import math
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 import pytest
@@ -25,6 +25,7 @@ from hypothesis import strategies as st
 
 import etwrv.runners.inprocess as inprocess
 from etwrv.analysis.metrics import compute_metrics
+from etwrv.analysis.twins import record_step_inputs, replay_twins
 from etwrv.runners.controlconfig import default_control_config
 from firmware_py.control.config import ControlConfig
 from firmware_py.control.step import ControlStep
@@ -119,59 +120,16 @@ def test_initial_parameters_match_the_float_network() -> None:
             assert abs(b.net.dilations[j][i] / 2**24 - a.net.dilations[j][i]) <= 1e-7
 
 
-class _Recorder:
-    """Wraps the float step inside run_inprocess and records every call."""
-
-    log: ClassVar[list[tuple[int, tuple[float, ...], float, float, float]]] = []
-
-    def __init__(self, config: ControlConfig, controller: str, backend: str) -> None:
-        self.inner = ControlStep(config, controller)
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.inner, name)
-
-    def observe(self, m: Measurements, dt: float) -> None:
-        self.log.append((0, tuple(getattr(m, s) for s in SLOTS), 0.0, 0.0, dt))
-        self.inner.observe(m, dt)
-
-    def update(self, m: Measurements, c: Commands, dt: float, out: TorqueOutput) -> None:
-        self.log.append((1, tuple(getattr(m, s) for s in SLOTS), c.speed_cmd_m_s,
-                         c.yaw_ref_rad, dt))
-        self.inner.update(m, c, dt, out)
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["fig3", "fig4"])
-def test_step_by_step_tracking_on_the_same_inputs(name: str,
-                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+def test_step_by_step_tracking_on_the_same_inputs(name: str) -> None:
     scenario = load_scenario(name)
-    _Recorder.log = []
-    monkeypatch.setattr(inprocess, "make_control_step", _Recorder)
-    inprocess.run_inprocess(scenario, "fwnn")
-    monkeypatch.undo()
     cfg = default_control_config(scenario, "fwnn")
-    a, b = ControlStep(cfg, "fwnn"), FixedControlStep(cfg, "fwnn")
-    m, c, oa, ob = Measurements(), Commands(), TorqueOutput(), TorqueOutput()
-    worst = worst_pitch = 0.0
-    n = 0
-    for kind, values, speed, yaw, dt in _Recorder.log:
-        for s, v in zip(SLOTS, values, strict=True):
-            setattr(m, s, v)
-        if kind == 0:
-            a.observe(m, dt)
-            b.observe(m, dt)
-            continue
-        c.speed_cmd_m_s, c.yaw_ref_rad = speed, yaw
-        a.update(m, c, dt, oa)
-        b.update(m, c, dt, ob)
-        n += 1
-        assert ob.fault == oa.fault
-        worst = max(worst, abs(oa.torque_left_nm - ob.torque_left_nm),
-                    abs(oa.torque_right_nm - ob.torque_right_nm))
-        worst_pitch = max(worst_pitch, abs(a.pitch_rad - b.pitch_rad))
-    assert n >= 2000
-    assert worst <= OPEN_LOOP_BOUND_NM, worst
-    assert worst_pitch <= 1e-5
+    t = replay_twins(record_step_inputs(scenario, cfg), cfg)
+    assert t.fault_mismatches == 0
+    assert t.cycles >= 2000
+    assert t.max_torque_diff_nm <= OPEN_LOOP_BOUND_NM, t.max_torque_diff_nm
+    assert t.max_pitch_diff_rad <= 1e-5
 
 
 TARGETS = (  # (metric, limit, "max" = value must be ≤ limit); balanced is checked separately

@@ -129,55 +129,12 @@ def fixed_tracking(name: str) -> dict[str, float]:
     import numpy as np
 
     import etwrv.runners.inprocess as inprocess
+    from etwrv.analysis.twins import record_step_inputs, replay_twins
     from etwrv.runners.controlconfig import default_control_config
-    from firmware_py.control.step import ControlStep
-    from firmware_py.fixed.step import FixedControlStep
-    from firmware_py.signals import MEASUREMENT_FIELDS, Commands, Measurements, TorqueOutput
 
     sc = _scenario(name, "nominal", None)
     cfg = default_control_config(sc, "fwnn")
-    log: list[tuple[int, tuple[float, ...], float, float, float]] = []
-
-    class Recorder:
-        def __init__(self, config: Any, controller: str, backend: str) -> None:
-            self.inner = ControlStep(config, controller)
-
-        def __getattr__(self, attr: str) -> Any:
-            return getattr(self.inner, attr)
-
-        def observe(self, m: Any, dt: float) -> None:
-            log.append((0, tuple(getattr(m, s) for s in MEASUREMENT_FIELDS), 0.0, 0.0, dt))
-            self.inner.observe(m, dt)
-
-        def update(self, m: Any, c: Any, dt: float, out: Any) -> None:
-            log.append((1, tuple(getattr(m, s) for s in MEASUREMENT_FIELDS), c.speed_cmd_m_s,
-                        c.yaw_ref_rad, dt))
-            self.inner.update(m, c, dt, out)
-
-    original = inprocess.make_control_step
-    inprocess.make_control_step = Recorder  # type: ignore[assignment]
-    try:
-        inprocess.run_inprocess(sc, "fwnn", config=cfg)
-    finally:
-        inprocess.make_control_step = original
-    a, b = ControlStep(cfg, "fwnn"), FixedControlStep(cfg, "fwnn")
-    m, c, oa, ob = Measurements(), Commands(), TorqueOutput(), TorqueOutput()
-    worst = worst_pitch = 0.0
-    cycles = 0
-    for kind, values, speed, yaw, dt in log:
-        for s, v in zip(MEASUREMENT_FIELDS, values, strict=True):
-            setattr(m, s, v)
-        if kind == 0:
-            a.observe(m, dt)
-            b.observe(m, dt)
-            continue
-        c.speed_cmd_m_s, c.yaw_ref_rad = speed, yaw
-        a.update(m, c, dt, oa)
-        b.update(m, c, dt, ob)
-        cycles += 1
-        worst = max(worst, abs(oa.torque_left_nm - ob.torque_left_nm),
-                    abs(oa.torque_right_nm - ob.torque_right_nm))
-        worst_pitch = max(worst_pitch, abs(a.pitch_rad - b.pitch_rad))
+    tracking = replay_twins(record_step_inputs(sc, cfg), cfg)
     flt = inprocess.run_inprocess(sc, "fwnn", config=cfg).trace
     fix = inprocess.run_inprocess(sc, "fwnn", config=cfg, backend="fixed").trace
     nudged = dataclasses.replace(cfg, wheel_radius_m=cfg.wheel_radius_m * (1.0 + 1e-6))
@@ -192,8 +149,8 @@ def fixed_tracking(name: str) -> dict[str, float]:
         avg_max = max(avg_max, float(np.max(np.abs(avg))))
         raw_rms = max(raw_rms, _rms(x[:k] - y[:k]))
         own_rms = max(own_rms, _rms(x[:k] - z[:k]))
-    return {"cycles": cycles, "step_max_torque_diff_nm": worst,
-            "step_max_pitch_diff_rad": worst_pitch, "closed_avg_rms_nm": avg_rms,
+    return {"cycles": tracking.cycles, "step_max_torque_diff_nm": tracking.max_torque_diff_nm,
+            "step_max_pitch_diff_rad": tracking.max_pitch_diff_rad, "closed_avg_rms_nm": avg_rms,
             "closed_avg_max_nm": avg_max, "closed_cycle_rms_nm": raw_rms,
             "float_sensitivity_rms_nm": own_rms}
 
