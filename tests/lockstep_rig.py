@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import can
@@ -17,7 +18,7 @@ from firmware_py.loop import TRIGGER_SYNC
 from firmware_py.safety import LifeState, SafetyConfig
 from plant_emulator.app import EmulatorApp, EmulatorConfig
 from plant_emulator.faults import FaultSpec, parse_fault_option
-from plant_emulator.scenario import load_scenario
+from plant_emulator.scenario import Scenario, load_scenario
 
 
 class _Queue:
@@ -60,11 +61,16 @@ def run_lockstep(scenario_name: str = "fig3", faults: tuple[str, ...] = (),
                  duration_s: float = 4.0, backend: str = "float",
                  rider_disable_at_s: float | None = None,
                  safety: SafetyConfig | None = None,
-                 speed_high_m_s: float | None = None) -> RunResult:
+                 speed_high_m_s: float | None = None,
+                 scenario: Scenario | None = None,
+                 on_cycle: Callable[[EmulatorApp, ControllerApp], None] | None = None,
+                 ) -> RunResult:
     """Run ``duration_s`` of the scenario after the release with the given ``--fault`` texts
     (``speed_high_m_s``: the square wave's high speed instead of the scenario's, held for the
-    whole run)."""
-    scenario = dataclasses.replace(load_scenario(scenario_name), duration_s=duration_s)
+    whole run; ``scenario``: this one instead of ``scenario_name``'s; ``on_cycle``: called
+    after every controller cycle, an observer: it must not change either app)."""
+    scenario = dataclasses.replace(scenario or load_scenario(scenario_name),
+                                   duration_s=duration_s)
     if speed_high_m_s is not None:
         scenario = dataclasses.replace(scenario, speed_cmd=dataclasses.replace(
             scenario.speed_cmd, high=speed_high_m_s, period_s=4.0 * duration_s))
@@ -94,6 +100,8 @@ def run_lockstep(scenario_name: str = "fig3", faults: tuple[str, ...] = (),
             ctrl.on_frame(inbox.popleft(), 0.0)
         if ctrl.sample_ready():
             ctrl.on_cycle(0.0, cycles)
+            if on_cycle is not None:
+                on_cycle(emu, ctrl)
             cycles += 1
             ctrl.loop.stats.cycles = cycles  # as the loop counts them
         while outbox:
