@@ -1,0 +1,89 @@
+"""tools/speed_ratio_study.py: the committed study is what docs/safety.md shows, its figures
+are what the code gives now (lockstep is deterministic), and what the page says of them holds."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "docs" / "data" / "speed-ratio-study.json"
+
+
+def _tool():  # type: ignore[no-untyped-def]
+    spec = importlib.util.spec_from_file_location("speed_ratio_study",
+                                                  ROOT / "tools" / "speed_ratio_study.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def study():  # type: ignore[no-untyped-def]
+    return _tool(), json.loads(DATA.read_text())
+
+
+def _section() -> str:
+    page = (ROOT / "docs" / "safety.md").read_text()
+    m = re.search(r"<!-- speed-ratio-study -->\n(.*?)<!-- /speed-ratio-study -->", page, re.S)
+    assert m, "docs/safety.md lost its speed-ratio-study section"
+    return m.group(1)
+
+
+def test_page_is_the_rendering_of_the_committed_study(study) -> None:  # type: ignore[no-untyped-def]
+    tool, data = study
+    assert _section() == tool.render(data), (
+        "docs/safety.md's speed-ratio table differs from the committed study: "
+        "paste `python tools/speed_ratio_study.py render` between the markers")
+
+
+def test_study_covers_the_cases_and_seeds_it_names(study) -> None:  # type: ignore[no-untyped-def]
+    tool, data = study
+    assert [r["case"] for r in data["rows"]] == [label for label, _, _ in tool.CASES]
+    n = len(data["seeds"])
+    assert n >= 8
+    for r in data["rows"]:
+        assert len(r["speed_rms_mm_s"]) == len(r["ratio_by_seed"]) == n
+        assert r["seeds_over_1_5"] == sum(x > 1.5 for x in r["ratio_by_seed"])
+
+
+def test_what_the_page_says_of_the_figures(study) -> None:  # type: ignore[no-untyped-def]
+    _, data = study
+    rows = {r["case"]: r for r in data["rows"]}
+    base = rows["no fault"]["speed_rms_mm_s"]
+    # "Pooled over the seeds ... every case is within the 1.5x bar; seed by seed some are not."
+    assert all(r["pooled_ratio"] <= 1.5 for r in data["rows"])
+    assert any(r["seeds_over_1_5"] > 0 for r in data["rows"])
+    # "The campaign's seed, 3, gives the smallest no-fault error of these seeds."
+    assert data["seeds"][0] == 3 and base[0] == min(base)
+    # "the low-frequency pull grows with the predicted fraction" (loss: frames and samples).
+    for a, b in (("loss 5 % of frames", "loss 20 % of frames"),
+                 ("loss 5 % of samples", "loss 20 % of samples")):
+        assert rows[a]["predicted_fraction"] < rows[b]["predicted_fraction"]
+        assert rows["no fault"]["pull_lf_mrad"] < rows[a]["pull_lf_mrad"] < rows[b]["pull_lf_mrad"]
+    # "a 1 ms jitter stays within its sample in lockstep, so that row is the no-fault run"
+    assert rows["jitter 1 ms"]["speed_rms_mm_s"] == base
+    # a frame lost with p loses its sample with 1 - (1 - p)^3 (49 % at 20 %)
+    assert rows["loss 20 % of frames"]["predicted_fraction"] == pytest.approx(
+        1 - 0.8 ** 3, abs=0.03)
+    assert rows["loss 20 % of samples"]["predicted_fraction"] == pytest.approx(0.20, abs=0.03)
+
+
+def test_the_committed_figures_are_what_the_code_gives(study) -> None:  # type: ignore[no-untyped-def]
+    """One seed of two cases again: the lockstep rig is deterministic, so a change in the
+    firmware or the plant that moves these figures must re-record the study."""
+    tool, data = study
+    rows = {r["case"]: r for r in data["rows"]}
+    seed = data["seeds"][0]
+    for label, name, extra in tool.CASES:
+        if label not in ("no fault", "loss 20 % of samples"):
+            continue
+        got = tool.measure((label, name, extra, seed))
+        assert got["speed_rms_mm_s"] == pytest.approx(rows[label]["speed_rms_mm_s"][0],
+                                                      rel=1e-9), (
+            f"{label}: the study is stale; re-run `python tools/speed_ratio_study.py record`")
