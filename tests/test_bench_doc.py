@@ -3,22 +3,19 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import shutil
 from pathlib import Path
 from typing import Any
+
+from tool_module import load_tool
 
 REPO = Path(__file__).resolve().parent.parent
 DATA = REPO / "docs" / "data"
 
 
 def _tool() -> Any:
-    spec = importlib.util.spec_from_file_location("bench_doc", REPO / "tools" / "bench_doc.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_tool("bench_doc")
 
 
 def _page() -> str:

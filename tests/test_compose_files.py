@@ -17,6 +17,7 @@ from typing import Any
 
 import pytest
 import yaml
+from tool_module import load_tool
 
 from firmware_py.__main__ import build_parser as controller_parser
 from plant_emulator.__main__ import build_parser as emulator_parser
@@ -152,13 +153,7 @@ def test_dockerfile_base_image_is_a_build_argument() -> None:
 
 def _compose_run_module() -> Any:
     """tools/compose_run.py (installed in the image as etwrv-compose-run), imported by path."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("compose_run", REPO / "tools" / "compose_run.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_tool("compose_run")
 
 
 def test_prepare_writes_what_both_processes_accept(tmp_path: Path) -> None:

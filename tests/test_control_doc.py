@@ -5,13 +5,13 @@ the prose quotes from those runs agree with them."""
 from __future__ import annotations
 
 import copy
-import importlib.util
 import json
 import re
 from pathlib import Path
 from typing import Any
 
 import pytest
+from tool_module import load_tool
 
 REPO = Path(__file__).resolve().parent.parent
 DATA = REPO / "docs" / "data"
@@ -19,11 +19,7 @@ N = r"([−+-]?\d+(?:\.\d+)?)"
 
 
 def _tool() -> Any:
-    spec = importlib.util.spec_from_file_location("control_doc", REPO / "tools" / "control_doc.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_tool("control_doc")
 
 
 TOOL = _tool()

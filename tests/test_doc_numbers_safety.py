@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tool_module import load_tool
 
 from etwrv_can.busguard import configured_bus_load, configured_frames
 from etwrv_can.busload import bus_load, frame_bits
@@ -970,17 +971,10 @@ def test_faults_kind_defaults_and_error_lines() -> None:
 
 
 def test_ridethrough_figures_tool_rows_and_bad_argument(
-        capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+        capsys: pytest.CaptureFixture[str]) -> None:
     """The command safety.md names: its rows cover the table's cases, a bad row name is exit 2
     with one line, and its observer poles are the ones checked above."""
-    import importlib.util
-    spec = importlib.util.spec_from_file_location("ridethrough_figures",
-                                                  ROOT / "tools" / "ridethrough_figures.py")
-    assert spec is not None and spec.loader is not None
-    tool = importlib.util.module_from_spec(spec)
-    import sys
-    monkeypatch.setitem(sys.modules, "ridethrough_figures", tool)  # its dataclasses look it up
-    spec.loader.exec_module(tool)
+    tool = load_tool("ridethrough_figures")
     names = [r.name for r in tool.ROWS]
     assert len(names) == len(set(names))
     for prefix in ("none", "gap-imu-500ms", "imu-lost", "delay-imu-34ms", "encoders-lost",

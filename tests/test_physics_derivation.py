@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
+from tool_module import load_tool
 
 pytest.importorskip("sympy", reason="the symbolic derivation needs sympy (the test extra)")
 
@@ -15,11 +14,7 @@ SCRIPT = Path(__file__).resolve().parents[1] / "tools" / "derive_dynamics.py"
 
 @pytest.mark.slow
 def test_sympy_equations_match_the_plant_model() -> None:
-    spec = importlib.util.spec_from_file_location("derive_dynamics", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
+    module = load_tool("derive_dynamics")
     derivation = module.derive()
     # Structure: block-diagonal mass matrix (yaw decoupled from travel/pitch in the inertia).
     mm = derivation.mass_matrix

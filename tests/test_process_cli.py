@@ -14,6 +14,7 @@ from importlib import metadata
 from pathlib import Path
 
 import pytest
+from tool_module import load_tool
 
 from etwrv.cli import build_parser as etwrv_parser
 from firmware_py.__main__ import build_parser as controller_parser
@@ -149,13 +150,7 @@ def test_emulator_says_why_it_exits_3_without_verbose(tmp_path: Path) -> None:
 
 # ---------------------------------------------------------------- compose report
 def _compose_run() -> object:
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("compose_run", REPO / "tools" / "compose_run.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_tool("compose_run")
 
 
 @pytest.fixture(scope="module")

@@ -3,23 +3,19 @@ in docs/data/, and each run says where it came from."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import shutil
 from pathlib import Path
 from typing import Any
+
+from tool_module import load_tool
 
 REPO = Path(__file__).resolve().parent.parent
 DATA = REPO / "docs" / "data"
 
 
 def _tool() -> Any:
-    spec = importlib.util.spec_from_file_location("results_table",
-                                                  REPO / "tools" / "results_table.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_tool("results_table")
 
 
 def test_page_is_the_committed_runs() -> None:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import importlib.util
 import json
 import math
 import subprocess
@@ -14,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from tool_module import load_tool
 
 from plant_emulator import scenario_schema as schema
 from plant_emulator.drive import DriveParams
@@ -197,12 +197,7 @@ def test_every_dataclass_field_has_a_schema_key_with_its_default_and_range() -> 
 
 
 def _reference_module() -> Any:
-    spec = importlib.util.spec_from_file_location(
-        "scenario_reference", REPO / "tools" / "scenario_reference.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_tool("scenario_reference")
 
 
 def test_reference_page_is_the_schema() -> None:

@@ -3,29 +3,20 @@ are what the code gives now (lockstep is deterministic), and what the page says 
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import re
 from pathlib import Path
 
 import pytest
+from tool_module import load_tool
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "docs" / "data" / "speed-ratio-study.json"
 
 
-def _tool():  # type: ignore[no-untyped-def]
-    spec = importlib.util.spec_from_file_location("speed_ratio_study",
-                                                  ROOT / "tools" / "speed_ratio_study.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 @pytest.fixture(scope="module")
 def study():  # type: ignore[no-untyped-def]
-    return _tool(), json.loads(DATA.read_text())
+    return load_tool("speed_ratio_study"), json.loads(DATA.read_text())
 
 
 def _section() -> str:
