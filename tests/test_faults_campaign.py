@@ -16,9 +16,16 @@ from pathlib import Path
 import pytest
 
 from etwrv.faults.analyse import CASE_KEYS
-from etwrv.faults.matrix import EXPECTATIONS, MatrixError, load_matrix, parse_matrix
+from etwrv.faults.matrix import (
+    EXPECTATIONS,
+    MatrixError,
+    case_scenario,
+    load_matrix,
+    parse_matrix,
+)
 from etwrv.runners.runfiles import read_table
 from plant_emulator.faults import KINDS
+from plant_emulator.scenario import load_scenario
 
 SHORT = """
 [campaign]
@@ -222,7 +229,8 @@ def test_speed_rms_is_judged_against_the_no_fault_case(tmp_path: Path) -> None:
                 "speed_rms_error_after_onset_m_s": err, "onset_s": 3.01, "duration_s": 6.0,
                 "reasons": [], "pass": True, "folder": str(tmp_path / name)}
 
-    base = {"case": "none-riding", "kind": "none", "riding": True, "folder": str(tmp_path / "base")}
+    base = {"case": "none-riding", "kind": "none", "riding": True, "pass": True,
+            "folder": str(tmp_path / "base")}
     ok, bad, unjudged = result("ok"), result("bad"), result("bad", ratio=None)
     apply_baselines([base, ok, bad, unjudged])
     assert ok["pass"] and ok["speed_rms_vs_baseline"] == pytest.approx(1.45)
@@ -240,3 +248,45 @@ def test_speed_rms_is_judged_against_the_no_fault_case(tmp_path: Path) -> None:
     alone = result("ok")
     apply_baselines([alone])
     assert not alone["pass"] and "compare the speed" in str(alone["reasons"])
+
+
+def test_speed_rms_baseline_is_the_mean_of_the_no_fault_seeds(tmp_path: Path) -> None:
+    """The no-fault case's ``seeds`` replicas (named -seedN, not quick) are the speed bar's
+    baseline: the mean RMS of the passing ones that cover the window; the pitch margin stays
+    on the scenario's own seed."""
+    from etwrv.faults.analyse import apply_baselines
+
+    cases = {c.name: c for c in load_matrix()}
+    replicas = [c for c in cases.values() if c.kind == "none" and c.riding]
+    assert [c.seed for c in replicas] == [None, 4, 5, 6, 7, 8]
+    assert [c.name for c in replicas][:2] == ["none-riding", "none-riding-seed4"]
+    assert not any(c.quick for c in replicas[1:])
+    assert case_scenario(replicas[1]).seed == 4
+    assert case_scenario(replicas[0]).seed == load_scenario("fig3").seed == 3
+    for bad in ([1, 1], [-1], ["3"], 3, [True]):
+        with pytest.raises(MatrixError, match=r"case\[0\]\.seeds: must be an array"):
+            parse_matrix({"case": [{"kind": "none", "expect": "none", "seeds": bad}]})
+
+    for name, err in (("s3", 0.02), ("s4", 0.04), ("s5", 0.30), ("fault", 0.044)):
+        _trace(tmp_path / name, err)
+    _trace(tmp_path / "short", 0.01, end_s=4.0)
+
+    def none(name: str, seed: int | None, passed: bool = True) -> dict[str, object]:
+        return {"case": name, "kind": "none", "riding": True, "seed": seed, "pass": passed,
+                "folder": str(tmp_path / name)}
+
+    fault = {"case": "loss", "kind": "loss", "riding": True, "pitch_margin_deg": 1.0,
+             "speed_rms_ratio": 1.5, "max_abs_pitch_after_onset_deg": 2.0,
+             "speed_rms_error_after_onset_m_s": 0.044, "onset_s": 3.01, "duration_s": 6.0,
+             "reasons": [], "pass": True, "folder": str(tmp_path / "fault")}
+    # s5 failed (its error is not a baseline), short does not cover the window.
+    apply_baselines([none("s3", None), none("s4", 4), none("s5", 5, passed=False),
+                     none("short", 6), fault])
+    assert fault["baseline_speed_rms_error_m_s"] == pytest.approx(0.03)
+    assert set(fault["baseline_speed_rms_by_case"]) == {"s3", "s4"}  # type: ignore[arg-type]
+    assert fault["speed_rms_vs_baseline"] == pytest.approx(0.044 / 0.03, abs=1e-3)
+    assert fault["pass"], fault["reasons"]  # 1.47x the mean; 2.2x seed 3's alone
+    assert fault["baseline_max_abs_pitch_deg"] == pytest.approx(2.0)  # from s3 (0.0349 rad)
+    worse = {**fault, "speed_rms_error_after_onset_m_s": 0.046, "reasons": [], "pass": True}
+    apply_baselines([none("s3", None), none("s4", 4), worse])
+    assert not worse["pass"] and "the mean of 2 no-fault runs" in str(worse["reasons"])

@@ -56,7 +56,7 @@ def section(runs: list[tuple[list[dict[str, Any]], dict[str, Any]]]) -> str:
                 f"{r['case']} ({r['observed_state']}"
                 + (f" after {r['reaction_ms']:g} ms" if r["reaction_ms"] is not None else "")
                 + (", fell" if r["balanced"] is False else "")
-                + (f"; speed RMS error {r['speed_rms_vs_baseline']:g}× the no-fault case's, a "
+                + (f"; speed RMS error {r['speed_rms_vs_baseline']:g}× the no-fault baseline, a "
                    "performance bar" if r.get("performance_reasons") == r["reasons"]
                    and r.get("speed_rms_vs_baseline") is not None else "")
                 + ")" for r in failed) + "."]

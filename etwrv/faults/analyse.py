@@ -350,7 +350,7 @@ def analyse_case(case: Case, mode: str, folder: Path, info: dict[str, Any]) -> d
         else case.expect, "row": case.row, "bound_ms": case.bound_ms,
         "bound_from": case.bound_from, "note": case.note,
         "pitch_margin_deg": case.pitch_margin_deg, "speed_rms_ratio": case.speed_rms_ratio,
-        "mode": mode, "onset_s": onset,
+        "seed": case.seed, "mode": mode, "onset_s": onset,
         "planned_onset_s": case.onset_s, "last_fault_start_s": max(starts) if starts else None,
         "fault_end_s": max(ends) if ends else None,
         "duration_s": case.duration_s, "states": states, "state_source": source,
@@ -521,13 +521,30 @@ def safety_failed(r: dict[str, Any]) -> bool:
 
 
 def apply_baselines(results: list[dict[str, Any]]) -> None:
-    """Cases compared with the no-fault case of the same riding over the same window (onset to
-    the case's end; the release transient before the onset is the same in both): with
-    pitch_margin_deg, max |pitch| within that margin of the baseline's; with speed_rms_ratio,
-    the RMS speed error at most that times the baseline's. A case failing either gets the
+    """Cases compared with the no-fault cases of the same riding over the same window (onset to
+    the case's end; the release transient before the onset is the same in all): with
+    pitch_margin_deg, max |pitch| within that margin of the no-fault case's on the scenario's
+    own seed; with speed_rms_ratio, the RMS speed error at most that times the mean of the
+    passing no-fault runs of that riding (the case and its ``seeds`` replicas: one draw of a
+    few-mm/s error is too few to judge by, docs/safety.md). A case failing either gets the
     reason and pass False; a missing or too short baseline is a reason too."""
-    base = {r["riding"]: r for r in results if r["kind"] == "none"}
-    traces: dict[bool, dict[str, np.ndarray] | None] = {}
+    base = {r["riding"]: r for r in results if r["kind"] == "none" and r.get("seed") is None}
+    runs: dict[bool, list[dict[str, Any]]] = {}
+    for r in results:
+        if r["kind"] == "none":
+            runs.setdefault(r["riding"], []).append(r)
+    traces: dict[str, dict[str, np.ndarray] | None] = {}
+
+    def trace(ref: dict[str, Any]) -> dict[str, np.ndarray] | None:
+        if ref["case"] not in traces:
+            traces[ref["case"]] = _table(Path(ref["folder"]) / "emulator_trace.csv")
+        return traces[ref["case"]]
+
+    def covers(emu: dict[str, np.ndarray] | None, r: dict[str, Any]) -> bool:
+        t = np.zeros(0) if emu is None else emu["t_s"]
+        return bool(len(t)) and t[-1] >= r["duration_s"] - 0.003 and bool(
+            ((t >= r["onset_s"] - 1e-3) & (t <= r["duration_s"] + 1e-3)).any())
+
     for r in results:
         margin, ratio = r.get("pitch_margin_deg"), r.get("speed_rms_ratio")
         if margin is None and ratio is None:
@@ -540,17 +557,14 @@ def apply_baselines(results: list[dict[str, Any]]) -> None:
             r["reasons"].append(f"no no-fault case in this run to compare the {what} with")
             r["pass"] = False
             continue
-        if r["riding"] not in traces:
-            traces[r["riding"]] = _table(Path(ref["folder"]) / "emulator_trace.csv")
-        emu = traces[r["riding"]]
-        t = np.zeros(0) if emu is None else emu["t_s"]
-        window = (t >= r["onset_s"] - 1e-3) & (t <= r["duration_s"] + 1e-3)
-        if emu is None or not len(t) or t[-1] < r["duration_s"] - 0.003 or not window.any():
+        emu = trace(ref)
+        if emu is None or not covers(emu, r):
             r["reasons"].append(f"the no-fault case {ref['case']} does not cover "
                                 f"{r['onset_s']:g}-{r['duration_s']:g} s")
             r["pass"] = False
             continue
         if margin is not None:
+            window = (emu["t_s"] >= r["onset_s"] - 1e-3) & (emu["t_s"] <= r["duration_s"] + 1e-3)
             base_deg = round(float(np.degrees(np.abs(emu["pitch_rad"][window])).max()), 3)
             r["baseline_max_abs_pitch_deg"] = base_deg
             if abs(r["max_abs_pitch_after_onset_deg"] - base_deg) > margin:
@@ -559,15 +573,27 @@ def apply_baselines(results: list[dict[str, Any]]) -> None:
                     f"{base_deg}° without the fault (margin {margin:g}°)")
                 r["pass"] = False
         if ratio is not None:
-            base_rms = speed_rms_error_m_s(emu, r["onset_s"], r["duration_s"])
-            rms = r.get("speed_rms_error_after_onset_m_s")
-            r["baseline_speed_rms_error_m_s"] = base_rms
-            r["speed_rms_vs_baseline"] = (None if rms is None or not base_rms
-                                          else round(rms / base_rms, 3))
-            if rms is None or base_rms is None or rms > ratio * base_rms:
-                reason = (f"RMS speed error after the onset {rms} m/s vs {base_rms} m/s "
-                          f"without the fault (at most {ratio:g}x)")
-                r["reasons"].append(reason)
-                # A performance bar: it fails the case, not `--strict` (safety_failed).
-                r.setdefault("performance_reasons", []).append(reason)
-                r["pass"] = False
+            _judge_speed(r, ratio, [(x["case"], trace(x)) for x in runs[r["riding"]]
+                                    if x.get("pass") and covers(trace(x), r)])
+
+
+def _judge_speed(r: dict[str, Any], ratio: float,
+                 baselines: list[tuple[str, dict[str, np.ndarray] | None]]) -> None:
+    """The speed-RMS bar of one case against the mean of the no-fault runs that cover it."""
+    by_case = {name: speed_rms_error_m_s(emu, r["onset_s"], r["duration_s"])
+               for name, emu in baselines if emu is not None}
+    values = [v for v in by_case.values() if v is not None]
+    base_rms = round(float(np.mean(values)), 6) if values else None
+    rms = r.get("speed_rms_error_after_onset_m_s")
+    r["baseline_speed_rms_error_m_s"] = base_rms
+    r["baseline_speed_rms_by_case"] = by_case
+    r["speed_rms_vs_baseline"] = (None if rms is None or not base_rms
+                                  else round(rms / base_rms, 3))
+    if rms is None or base_rms is None or rms > ratio * base_rms:
+        reason = (f"RMS speed error after the onset {rms} m/s vs {base_rms} m/s "
+                  f"without the fault (the mean of {len(values)} no-fault "
+                  f"run{'s' if len(values) != 1 else ''}; at most {ratio:g}x)")
+        r["reasons"].append(reason)
+        # A performance bar: it fails the case, not `--strict` (safety_failed).
+        r.setdefault("performance_reasons", []).append(reason)
+        r["pass"] = False

@@ -34,7 +34,11 @@ File layout::
     pitch_margin_deg = 1.0   # max |pitch| from the onset within this of the no-fault case's
                              # over the same window
     speed_rms_ratio = 1.5    # the RMS speed error (plant speed - rider's command) from the
-                             # onset at most this times the no-fault case's over the same window
+                             # onset at most this times the mean of the no-fault runs (the
+                             # no-fault case and its seeds) over the same window
+    seeds = [3, 4, 5]        # run the case once per noise seed (the scenario's, then more:
+                             # "-seedN" named); the no-fault cases' replicas are the baseline
+                             # of speed_rms_ratio (their mean), one draw being too few
     quick = [10]             # magnitudes in --quick (true: all; default: none)
     quick_riding = true      # only the riding (false: standing) variant in --quick
     note = "..."             # what the case cannot show (in faults.json)
@@ -79,7 +83,7 @@ BOUND_FROM = ("onset", "fall", "last", "start")
 _CASE_KEYS = ("kind", "target", "magnitudes", "riding", "duration_s", "params", "expect", "row",
               "bound_ms", "pitch_margin_deg", "speed_rms_ratio", "quick", "after_s",
               "lockstep_expect", "bound_from", "states", "bits", "no_bits", "saturates", "extra",
-              "note", "quick_riding", "controller_args", "emulator_args")
+              "note", "quick_riding", "controller_args", "emulator_args", "seeds")
 _UNIT_TAG = {"ms": "ms", "percent": "pct", "frames": "frames", "frames/s": "per_s",
              "N.m": "Nm", "kg": "kg", "s": "s", "": ""}
 
@@ -119,7 +123,8 @@ class Case:
     rows: tuple[str, ...] = ()  # the fault-table rows it measures (``row`` joins them)
     controller_args: tuple[str, ...] = ()  # more options of python -m firmware_py
     emulator_args: tuple[str, ...] = ()  # more options of python -m plant_emulator
-    speed_rms_ratio: float | None = None  # RMS speed error within this x the no-fault case's
+    speed_rms_ratio: float | None = None  # RMS speed error within this x the no-fault runs'
+    seed: int | None = None  # the noise seed of a replica (None: the scenario's own)
 
     @property
     def fault_end_s(self) -> float | None:
@@ -211,6 +216,7 @@ def parse_matrix(data: Mapping[str, Any], source: str = "") -> tuple[Case, ...]:
         rows = [rows] if isinstance(rows, str) else rows
         if not isinstance(rows, list) or not all(isinstance(x, str) for x in rows):
             raise MatrixError(f"{where0}{where}.row: a row name or an array of them")
+        seeds = _seeds(table, f"{where0}{where}")
         extra = table.get("extra", [])
         if not isinstance(extra, list) or not all(isinstance(e, Mapping) for e in extra):
             raise MatrixError(f"{where0}{where}.extra: must be an array of fault tables")
@@ -243,7 +249,7 @@ def parse_matrix(data: Mapping[str, Any], source: str = "") -> tuple[Case, ...]:
                     name += "-then-" + "-".join(
                         f"{f.kind}-{f.param('mode')}" if "mode" in KINDS[f.kind].params
                         else f.kind for f in faults[1:])
-                cases.append(Case(
+                case = Case(
                     name=name,
                     kind=kind, target=target, magnitude=value, unit=unit, riding=bool(riding),
                     faults=faults, expect=expect, expected=EXPECTATIONS[expect],
@@ -262,7 +268,12 @@ def parse_matrix(data: Mapping[str, Any], source: str = "") -> tuple[Case, ...]:
                     controller_args=_names(table, "controller_args", f"{where0}{where}"),
                     emulator_args=_names(table, "emulator_args", f"{where0}{where}"),
                     speed_rms_ratio=_positive(table, "speed_rms_ratio", f"{where0}{where}"),
-                ))
+                )
+                cases.append(case)
+                own = load_scenario(scenario).seed if seeds else None
+                cases.extend(dataclasses.replace(case, name=f"{name}-seed{seed}", seed=seed,
+                                                 quick=False)
+                             for seed in seeds if seed != own)
     names = [c.name for c in cases]
     dup = {n for n in names if names.count(n) > 1}
     if dup:
@@ -278,6 +289,17 @@ def _positive(table: Mapping[str, Any], key: str, where: str) -> float | None:
     if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0.0:
         raise MatrixError(f"{where}.{key}: must be a positive number (got {value!r})")
     return float(value)
+
+
+def _seeds(table: Mapping[str, Any], where: str) -> tuple[int, ...]:
+    """The optional ``seeds`` array: distinct non-negative integers."""
+    value = table.get("seeds", [])
+    if (not isinstance(value, list) or len(set(value)) != len(value)
+            or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0
+                       for v in value)):
+        raise MatrixError(f"{where}.seeds: must be an array of distinct non-negative "
+                          f"integers (got {value!r})")
+    return tuple(value)
 
 
 def _names(table: Mapping[str, Any], key: str, where: str) -> tuple[str, ...]:
@@ -325,6 +347,7 @@ def case_scenario(case: Case) -> Scenario:
     speed = case.riding_speed_m_s if case.riding else 0.0
     return dataclasses.replace(
         base, name=case.name, duration_s=case.duration_s,
+        seed=base.seed if case.seed is None else case.seed,
         description=f"etwrv faults case {case.name} on {case.scenario}'s vehicle",
         initial=InitialState(),  # released at rest, upright; riding: commanded from t = 0
         speed_cmd=Profile(kind="constant", value=speed),
