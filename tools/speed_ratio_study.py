@@ -1,16 +1,17 @@
 #!/usr/bin/env python3
 """The speed-RMS bar under IMU loss and jitter, over several noise seeds, and why it moves.
 
-    python tools/speed_ratio_study.py record [--seeds 3-10] [--jobs 2]   # about 2 min on 2 cores
+    python tools/speed_ratio_study.py record [--seeds 3-10] [--jobs 2]   # about 1.5 min, 2 cores
     python tools/speed_ratio_study.py render                              # the table of safety.md
 
-The campaign judges issue 16's bar (speed RMS within 1.5x of no fault) on one noise seed: one
-realisation of a small error (a few mm/s) against one other. This study runs the campaign's
-riding loss and jitter cases (etwrv/faults/default.toml: fig3's vehicle, 0.8 m/s, the fault
-from the onset for its duration, the RMS of the plant's speed minus the command from the onset
-to the end) on the lockstep rig of the tests (tests/lockstep_rig.py: both apps in one process,
-the emulator's fault injector; deterministic) for each seed (the scenario's noise seed and the
-fault's draw), and reports per case:
+The campaign judges issue 16's bar (speed RMS within 1.5x of no fault) on one run of each
+fault case against the mean of its no-fault case on six noise seeds: a small error (a few
+mm/s) whose one run is one draw. This study runs the campaign's
+loss and jitter cases, riding and standing (etwrv/faults/default.toml: fig3's vehicle, 0.8 m/s
+or standing, the fault from the onset for its duration, the RMS of the plant's speed minus the
+command from the onset to the end) on the lockstep rig of the tests (tests/lockstep_rig.py:
+both apps in one process, the emulator's fault injector; deterministic) for each seed (the
+scenario's noise seed and the fault's draw), and reports per case:
 
 * the ratio seed by seed (the campaign's judge) and pooled: the mean over seeds of the fault
   case's RMS against the mean of the no-fault RMS;
@@ -53,6 +54,7 @@ BLOCK_S = 0.25
 # (label, matrix case, extra fault parameters): the campaign's riding loss and jitter cases,
 # and the loss cases again with whole samples dropped (the bar's wording: "20 % of IMU
 # samples"; a frame dropped with probability p loses the sample with 1 - (1 - p)^3).
+# The first row of each riding is its no-fault baseline (the scenario of a loss case, no fault).
 CASES: tuple[tuple[str, str, str], ...] = (
     ("no fault", "loss-imu-20pct-riding", ""),
     ("loss 5 % of frames", "loss-imu-5pct-riding", ""),
@@ -61,7 +63,17 @@ CASES: tuple[tuple[str, str, str], ...] = (
     ("loss 20 % of samples", "loss-imu-20pct-riding", "per=sample"),
     ("jitter 1 ms", "jitter-imu-1ms-riding", ""),
     ("jitter 3 ms", "jitter-imu-3ms-riding", ""),
+    ("standing: no fault", "loss-imu-20pct-standing", ""),
+    ("standing: loss 5 % of frames", "loss-imu-5pct-standing", ""),
+    ("standing: loss 20 % of frames", "loss-imu-20pct-standing", ""),
+    ("standing: loss 20 % of samples", "loss-imu-20pct-standing", "per=sample"),
+    ("standing: jitter 3 ms", "jitter-imu-3ms-standing", ""),
 )
+
+
+def is_baseline(label: str) -> bool:
+    """The no-fault row of its riding."""
+    return label.endswith("no fault")
 
 
 def _case(name: str) -> Case:
@@ -96,12 +108,12 @@ def measure(job: tuple[str, str, str, int]) -> dict[str, float]:
         rows.append((emu.sim.t_s, ctrl.hw.imu_new, ctrl.step.estimator.pitch_rad,
                      ctrl.meas.gyro_y_rad_s))
 
-    faults = () if label == "no fault" else (fault_text(case, extra, seed),)
+    faults = () if is_baseline(label) else (fault_text(case, extra, seed),)
     run = run_lockstep(faults=faults, duration_s=scenario.duration_s, scenario=scenario,
                        on_cycle=on_cycle)
     onset = case.onset_s
     w = run.t_s >= onset
-    err = run.speed_m_s[w] - case.riding_speed_m_s
+    err = run.speed_m_s[w] - (case.riding_speed_m_s if case.riding else 0.0)
     a = np.array(rows, dtype=float)
     dt = 1.0 / scenario.control_rate_hz
     pull = np.diff(a[:, 2]) - a[1:, 3] * dt
@@ -121,10 +133,12 @@ def record(seeds: list[int], jobs: int) -> dict[str, object]:
     by_case: dict[str, list[dict[str, float]]] = {}
     for (label, *_), res in zip(jobs_list, results, strict=True):
         by_case.setdefault(label, []).append(res)
-    base = [r["speed_rms_mm_s"] for r in by_case["no fault"]]
     rows = []
+    base: list[float] = []
     for label, _name, _extra in CASES:
         rms = [r["speed_rms_mm_s"] for r in by_case[label]]
+        if is_baseline(label):
+            base = rms
         ratios = [f / b for f, b in zip(rms, base, strict=True)]
         rows.append({
             "case": label, "speed_rms_mm_s": rms, "ratio_by_seed": ratios,
@@ -146,7 +160,8 @@ def render(data: dict) -> str:
     """The markdown table of docs/safety.md for a recorded study."""
     seeds = data["seeds"]
     lines = [f"Measured by `{data['command']}` at {data['commit']} on {data['date']} "
-             f"(seeds {seeds[0]}-{seeds[-1]}, lockstep, riding at 0.8 m/s):", "",
+             f"(seeds {seeds[0]}-{seeds[-1]}, lockstep; riding at 0.8 m/s unless standing):",
+             "",
              "| case | speed RMS error, mean over seeds | pooled ratio | ratio by seed "
              "| seeds over 1.5× | predicted cycles | LF pull (std of 0.25 s sums) |",
              "|---|---|---|---|---|---|---|"]
