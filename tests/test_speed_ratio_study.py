@@ -47,10 +47,23 @@ def test_what_the_page_says_of_the_figures(study) -> None:  # type: ignore[no-un
     _, data = study
     rows = {r["case"]: r for r in data["rows"]}
     base = rows["no fault"]["speed_rms_mm_s"]
-    # "Pooled over the seeds ... every case is within the 1.5x bar; seed by seed some are not."
-    assert all(r["pooled_ratio"] <= 1.5 for r in data["rows"])
-    assert any(r["seeds_over_1_5"] > 0 for r in data["rows"])
-    # "The campaign's seed, 3, gives the smallest no-fault error of these seeds."
+    riding = [r for r in data["rows"] if not r["case"].startswith("standing")]
+    standing = [r for r in data["rows"] if r["case"].startswith("standing")]
+    assert len(riding) == 7 and len(standing) == 5
+    # "Riding, pooled over the seeds ..., every case is within the 1.5x bar; seed by seed some
+    # are not. Standing, 20 % loss is not: the loss adds a few mm/s in both, on a smaller
+    # no-fault error standing."
+    assert all(r["pooled_ratio"] <= 1.5 for r in riding)
+    assert any(r["seeds_over_1_5"] > 0 for r in riding)
+    for r in standing:
+        assert (r["pooled_ratio"] > 1.5) == ("loss 20 %" in r["case"]), r["case"]
+    still = rows["standing: no fault"]["speed_rms_mm_s"]
+    assert sum(still) < sum(base)
+    for r in data["rows"]:
+        ref = still if r["case"].startswith("standing") else base
+        added = sum(r["speed_rms_mm_s"]) / len(ref) - sum(ref) / len(ref)
+        assert added < 5.0, r["case"]  # a few mm/s
+    # "The campaign's seed, 3, gives the smallest no-fault riding error of these seeds."
     assert data["seeds"][0] == 3 and base[0] == min(base)
     # "the low-frequency pull grows with the predicted fraction" (loss: frames and samples).
     for a, b in (("loss 5 % of frames", "loss 20 % of frames"),
