@@ -61,3 +61,54 @@ def test_gyro_integration_follows_fast_motion() -> None:
     for _ in range(50):
         est.update(m, 0.002)
     assert est.pitch_rad == pytest.approx(0.1, rel=0.02)
+
+
+@pytest.mark.parametrize("backend", ["float", "fixed"])
+def test_a_late_cycle_brings_one_sample_not_a_stalls_worth(backend: str) -> None:
+    """After a host stall the cycle's dt is the stall (35 ms here): the gyro and the yaw
+    integrate all of it, but the one sample moves the derivative filters and the
+    accelerometer's pull by one filter_max_dt_s step only. A real-time run (fig3 riding, a
+    35 ms stall of the controller while the vehicle accelerated) moved the estimate by 0.8° in
+    that cycle with the stall's dt in both: 17 samples' pull from one sample's accelerometer,
+    whose dynamic error (a lagging v̇ and ω̇_p) is what the pull must not multiply."""
+    from firmware_py.fixed.estimator import FixedStateEstimator
+    from firmware_py.fixed.qmath import ONE24
+
+    cfg = ControlConfig()
+    th = math.radians(-5.6)
+    # A sample whose accelerometer carries a large dynamic error: the axle accelerates at
+    # 2.5 m/s² that the filtered v̇ has not seen (it read 0 until now).
+    m = Measurements()
+    m.accel_x_m_s2, m.accel_z_m_s2 = -G * math.sin(th), G * math.cos(th)
+
+    def run(dt_last: float) -> tuple[float, float]:
+        if backend == "float":
+            est = StateEstimator(cfg)
+            for _ in range(2000):
+                est.update(m, 0.002)
+            p0 = est.pitch_rad
+            late = Measurements()
+            late.accel_x_m_s2 = m.accel_x_m_s2 + 2.5 * math.cos(th)
+            late.accel_z_m_s2 = m.accel_z_m_s2 + 2.5 * math.sin(th)
+            est.update(late, dt_last)
+            return p0, est.pitch_rad
+        q = FixedStateEstimator(cfg)
+
+        def q24(x: float) -> int:
+            return round(x * ONE24)
+
+        for _ in range(2000):
+            q.update(0, 0, 0, q24(m.accel_x_m_s2), q24(m.accel_z_m_s2), 0, 0, q24(0.002))
+        p0 = q.pitch / ONE24
+        q.update(0, 0, 0, q24(m.accel_x_m_s2 + 2.5 * math.cos(th)),
+                 q24(m.accel_z_m_s2 + 2.5 * math.sin(th)), 0, 0, q24(dt_last))
+        return p0, q.pitch / ONE24
+
+    p0, on_time = run(0.002)
+    p0_late, late = run(0.035)
+    assert p0 == pytest.approx(th, abs=1e-5) and p0_late == pytest.approx(p0, abs=1e-12)
+    step = on_time - p0
+    assert step < -1e-4  # the sample does pull (an accelerating axle reads as a lean)
+    # One sample's pull, whatever the dt (with the stall's dt as the weight: 0.6° here).
+    assert late - p0 == pytest.approx(step, rel=0.05, abs=1e-6)
+    assert abs(late - p0) < math.radians(0.1)

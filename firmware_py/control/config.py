@@ -59,6 +59,9 @@ class ControlConfig:
     # Estimator.
     tilt_time_constant_s: float = 0.8  # complementary filter crossover
     accel_filter_time_constant_s: float = 0.03  # v̇ and ω̇_p used to correct the accelerometer
+    # One sample moves those filters and the accelerometer's pull by at most this step (one
+    # 500 Hz period): a cycle late by a host stall brings one sample, not a stall's worth.
+    filter_max_dt_s: float = 0.002
     yaw_gyro_weight: float = 0.5  # yaw rate = w·gyro + (1 − w)·odometry
     gyro_saturation_rad_s: float = 2.79  # 160 °/s: at or beyond, the gyro is not trusted for yaw
     # Posture and speed sliding law (eqs 28, 30, 34; with the integral speed error, control.md).
@@ -118,7 +121,7 @@ class ControlConfig:
             "posture_boundary_layer", "yaw_boundary_layer", "ky", "k6_nm_s_rad",
             "k2_nm_s_rad", "weight_bound_nm", "center_bound", "dilation_min", "dilation_max",
             "accel_limit_m_s2", "speed_cmd_limit_m_s", "gyro_saturation_rad_s",
-            "yaw_rate_limit_rad_s", "ref_accel_per_lean_m_s2_rad",
+            "yaw_rate_limit_rad_s", "ref_accel_per_lean_m_s2_rad", "filter_max_dt_s",
         )
         for name in positive:
             if getattr(self, name) <= 0.0:

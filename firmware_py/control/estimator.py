@@ -10,7 +10,10 @@ where a is the forward acceleration of the axle and (x_m, h) the IMU mount (forw
 the axle. The accelerometer is corrected by the estimated a (filtered derivative of the wheel
 speed) and ω̇_p (filtered derivative of the gyro), then the tilt is
 θ_acc = atan2(−f_x, f_z) and fused with the integrated gyro in a complementary filter
-(crossover time constant tilt_time_constant_s).
+(crossover time constant tilt_time_constant_s). The filters and the accelerometer's pull step by
+the cycle's dt up to filter_max_dt_s: after a host stall the cycle's dt is the stall (the gyro
+and yaw integrate it), but its one sample weighs as one sample (a 35 ms stall gave one sample
+17 times the pull and moved the pitch estimate by 0.8°, docs/safety.md, "Controller stall").
 
 Speed: v = R·(ω_L,rel + ω_R,rel)/2 + R·ω_p. Yaw rate: a weighted blend of the gyro and the
 odometry R·(ω_L,rel − ω_R,rel)/D (the pitch rate cancels in the difference; odometry alone
@@ -60,8 +63,9 @@ class StateEstimator:
             self._last_speed = speed
             self._last_rate = rate
             self.initialised = True
-        # Filtered derivatives for the accelerometer correction.
-        alpha_d = dt_s / (c.accel_filter_time_constant_s + dt_s)
+        # Filtered derivatives for the accelerometer correction (one sample's step at most).
+        fdt = dt_s if dt_s < c.filter_max_dt_s else c.filter_max_dt_s
+        alpha_d = fdt / (c.accel_filter_time_constant_s + fdt)
         self.accel_m_s2 += alpha_d * ((speed - self._last_speed) / dt_s - self.accel_m_s2)
         self.pitch_acc_rad_s2 += alpha_d * ((rate - self._last_rate) / dt_s
                                             - self.pitch_acc_rad_s2)
@@ -78,7 +82,7 @@ class StateEstimator:
         fz = m.accel_z_m_s2 - (a * s - h * rate * rate - xm * wdot)
         th_acc = math.atan2(-fx, fz)
         # Complementary filter: gyro integration, accelerometer pull with time constant tau.
-        k = dt_s / (c.tilt_time_constant_s + dt_s) if accel_valid else 0.0
+        k = fdt / (c.tilt_time_constant_s + fdt) if accel_valid else 0.0
         th_pred = th + rate * dt_s
         self.pitch_rad = th_pred + k * (th_acc - th_pred)
         self.pitch_rate_rad_s = rate

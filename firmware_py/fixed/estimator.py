@@ -37,6 +37,7 @@ class FixedStateEstimator:
         self.mount_z = check_fits("imu_mount_z_m", c.imu_mount_z_m, FRAC24)
         self.mount_x = check_fits("imu_mount_x_m", c.imu_mount_x_m, FRAC24)
         self.tau_tilt = check_fits("tilt_time_constant_s", c.tilt_time_constant_s, FRAC24)
+        self.max_filter_dt = check_fits("filter_max_dt_s", c.filter_max_dt_s, FRAC24)
         self.tau_accel = check_fits(
             "accel_filter_time_constant_s", c.accel_filter_time_constant_s, FRAC24
         )
@@ -69,7 +70,8 @@ class FixedStateEstimator:
             self._last_speed = speed
             self._last_rate = rate
             self.initialised = True
-        alpha_d = div(dt, add(self.tau_accel, dt), FRAC24)
+        fdt = dt if dt < self.max_filter_dt else self.max_filter_dt  # one sample's step at most
+        alpha_d = div(fdt, add(self.tau_accel, fdt), FRAC24)
         dv = div(sub(speed, self._last_speed), dt, FRAC24)
         self.accel = add(self.accel, mul24(sub(dv, self.accel), alpha_d))
         dw = div(sub(rate, self._last_rate), dt, FRAC24)
@@ -87,7 +89,7 @@ class FixedStateEstimator:
         fz = sub(accel_z, sub(sub(mul24(a, s), mul24(rate_sq, self.mount_z)),
                               mul24(wdot, self.mount_x)))
         th_acc = atan2_24(-fx, fz)
-        k = div(dt, add(self.tau_tilt, dt), FRAC24) if accel_valid else 0
+        k = div(fdt, add(self.tau_tilt, fdt), FRAC24) if accel_valid else 0
         th_pred = add(th, mul24(rate, dt))
         self.pitch = add(th_pred, mul24(sub(th_acc, th_pred), k))
         self.pitch_rate = rate
