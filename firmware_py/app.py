@@ -41,11 +41,10 @@ from etwrv_can.frameio import FrameIO
 from etwrv_can.ids import LifeState
 from firmware_py.app_config import TRACE_COLUMNS, AppConfig, fill_trace_row
 from firmware_py.app_stats import app_stats
-from firmware_py.fixed.select import make_control_step
+from firmware_py.fixed.select import make_control_step, make_predictor
 from firmware_py.flush import Flusher
 from firmware_py.hw import ControllerHardware
 from firmware_py.loop import TRIGGER_SYNC, TRIGGER_TIMER, FixedStepLoop
-from firmware_py.predictor import SamplePredictor
 from firmware_py.safety import SafetyMonitor, saturate_torque_nm
 from firmware_py.signals import (
     FAULT_FALL,
@@ -94,7 +93,7 @@ class ControllerApp:
             sync_timeout_s=config.sync_timeout_s, on_wait=self.announce,
             sample_triggered=config.trigger == TRIGGER_TIMER and config.sample_triggered,
         )
-        self.predictor = SamplePredictor(config.control, self.period_s)
+        self.predictor = make_predictor(config.control, self.period_s, config.backend)
         self.tiltback = TiltBack(config.tiltback, config.control.speed_cmd_limit_m_s,
                                  2.0 * self.torque_limit_nm)
         self._last_cycle_mono_s = math.nan

@@ -1,9 +1,9 @@
 """Ride-through: a missing, late or rejected sample is replaced by a prediction, every cycle.
 
-Shared by both backends: the predictor works on the float ``Measurements`` slots before the
-control step reads them, so the float step and its Q-format twin (firmware_py/fixed/) see the
-same synthesized sample and stay twins; neither estimator changes. (A C port would run this
-part in fixed point too; here it is float, like the bus adapters.)
+The float backend's predictor: it works on the float ``Measurements`` slots before the control
+step reads them; neither estimator changes. The fixed backend runs its Q-format twin,
+firmware_py/fixed/predictor.py (the same cycle in Q8.24/Q16.16, with the agreement check's twin
+firmware_py/fixed/agreement.py), chosen beside the step by firmware_py/fixed/select.py.
 
 The model is the nominal linearisation the reference feed-forward already uses (ControlConfig:
 B4 = 1/ref_torque_per_pitch_accel, A43 = −ref_torque_per_lean·B4, B2 = −κ·B4,
@@ -106,14 +106,19 @@ def wheel_rate_kalman_gain(a43: float, a23: float, radius_m: float, dt_s: float,
     return float(k[0, 0]), float(k[1, 0]), float(k[2, 0])
 
 
+def check_history_cycles(history_cycles: int) -> None:
+    """Refuse a late-sample history ring of a size outside [1, 100000] (both backends)."""
+    if not 1 <= history_cycles <= 100_000:
+        raise ValueError(f"history_cycles must be in [1, 100000], got {history_cycles!r}")
+
+
 class SamplePredictor:
     """Fills the slots of a missing sample with a prediction (see the module docstring)."""
 
     def __init__(self, config: ControlConfig, period_s: float,
                  disturbance_time_constant_s: float = 0.5,
                  sync_time_constant_s: float = 0.02, history_cycles: int = 128) -> None:
-        if not 1 <= history_cycles <= 100_000:
-            raise ValueError(f"history_cycles must be in [1, 100000], got {history_cycles!r}")
+        check_history_cycles(history_cycles)
         self.cfg = config
         self.period_s = period_s
         self.history_cycles = history_cycles
