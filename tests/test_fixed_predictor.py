@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -312,6 +313,27 @@ def _drive() -> tuple[dict[str, float], dict[str, dict[str, float]], SamplePredi
     return worst_abs, ratios, fp, qp
 
 
+PAGE = (Path(__file__).resolve().parent.parent / "docs" / "fixed_point.md").read_text(
+    encoding="utf-8")
+DOC_ROWS = {
+    "synthesized gyro_y (IMU missing or lost, both missing, carried)": ("gyro_y_rad_s",),
+    "synthesized accel_x / accel_z": ("accel_x_m_s2", "accel_z_m_s2"),
+    "synthesized gyro_z (yaw from odometry) / gyro_x (the last real one)": ("gyro_z_rad_s",
+                                                                            "gyro_x_rad_s"),
+    "synthesized wheel rate / wheel angle": ("wheel_rate", "wheel_angle"),
+    "state pitch / pitch rate / speed": ("pitch_rad", "pitch_rate_rad_s", "speed_m_s"),
+    "learnt disturbance d_ω / d_v": ("dist_pitch_rad_s2", "dist_speed_m_s2"),
+    "C_θ": ("torque_nm",),
+}
+_SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def _printed(x: float) -> str:
+    """x as the page prints it: 8.2·10⁻⁵."""
+    mantissa, exponent = f"{x:.1e}".split("e")
+    return f"{mantissa}·10{str(int(exponent)).translate(_SUPERSCRIPT)}"
+
+
 def test_the_twin_tracks_the_float_predictor_on_every_path_within_the_q_bounds() -> None:
     worst_abs, ratios, fp, qp = _drive()
     assert fp.carried_samples == qp.carried_samples == 160
@@ -322,6 +344,16 @@ def test_the_twin_tracks_the_float_predictor_on_every_path_within_the_q_bounds()
     for label, r in ratios.items():
         print(f"{label}: worst |Δ|/bound " + ", ".join(f"{k} {v:.2f}" for k, v in r.items()))
     print("worst |Δ|: " + ", ".join(f"{k} {v:.2g}" for k, v in worst_abs.items()))
+    # The page states these worst differences (docs/fixed_point.md, "Tracking the float
+    # predictor"), as printed there: two significant digits.
+    for side in ("rate_rad_s", "angle_rad"):
+        worst_abs[f"wheel_{side.split('_')[0]}"] = max(worst_abs[f"left_rel_{side}"],
+                                                       worst_abs[f"right_rel_{side}"])
+    for row, names in DOC_ROWS.items():
+        line = next((ln for ln in PAGE.splitlines() if ln.startswith(f"| {row} |")), None)
+        assert line is not None, f"docs/fixed_point.md has no row '{row}'"
+        for name in names:
+            assert _printed(worst_abs[name]) in line, (row, name, _printed(worst_abs[name]))
     # Every path synthesized what it should (the bounds above were checked on each).
     assert {"gyro_y_rad_s", "accel_x_m_s2", "gyro_z_rad_s"} <= ratios["imu missing"].keys()
     assert "left_rel_rate_rad_s" in ratios["both missing"]
@@ -350,6 +382,20 @@ def test_the_fixed_agreement_check_drops_what_the_float_one_drops() -> None:
     assert q.max_ratio == pytest.approx(a.max_ratio, abs=1e-5)
 
 
+def test_the_page_states_the_constants_and_the_asserted_margin() -> None:
+    q = FixedSamplePredictor(CFG, P)
+    flat = " ".join(PAGE.split())
+    lsb = math.floor(P / L + 0.5)
+    assert f"the 2 ms period is {lsb} LSB, {E_DT / L:.3f} LSB short of 2 ms" in flat
+    gains = ", ".join(f"{k:.4f}".replace("-", "−") for k in q.gain)
+    worst = max(abs(qk * L - k) / abs(k) for qk, k in zip(q.q_gain, q.gain, strict=True))
+    assert f"entries are small ({gains})" in flat
+    assert f"up to {_printed(worst)} relative" in flat
+    assert f"({q.agreement.max_rate_change_rad_s2:.0f} rad/s² on the default config" in flat
+    assert f"one generated ride ({sum(s[0] for s in SCHEDULE)} cycles)" in flat
+    assert f"max |pitch| within {PITCH_MARGIN_DEG}° of the float run" in flat
+
+
 def test_make_predictor_builds_the_backends_twin() -> None:
     assert type(make_predictor(CFG, P, "float")) is SamplePredictor
     assert type(make_predictor(CFG, P, "fixed")) is FixedSamplePredictor
@@ -360,11 +406,15 @@ def test_make_predictor_builds_the_backends_twin() -> None:
 # ------------------------------------------------------------------ bus level (lockstep)
 
 START_S = 1.5
-PITCH_MARGIN_DEG = 0.25  # measured 0.02–0.03° of max |pitch| (docs/fixed_point.md)
-RIDE_FAULTS = {
-    "imu-gap-100ms": (f"gap:target=imu,start_s={START_S},duration_s=0.1",),
-    "imu-loss-20pct": ("loss:target=imu,start_s=0.5,duration_s=2.0,magnitude=20,per=sample,"
-                       "seed=4",),
+# The fixed step alone differs by 0.02° with no fault (the "no-fault" case); the predictor twin
+# may not add more than ten times that. Measured 0.008–0.03° (docs/fixed_point.md).
+PITCH_MARGIN_DEG = 0.25
+# (faults, fewest predicted cycles): no fault (the fixed step's own difference), the gap, loss.
+RIDE_FAULTS: dict[str, tuple[tuple[str, ...], int]] = {
+    "no-fault": ((), 0),
+    "imu-gap-100ms": ((f"gap:target=imu,start_s={START_S},duration_s=0.1",), 50),
+    "imu-loss-20pct": (("loss:target=imu,start_s=0.5,duration_s=2.0,magnitude=20,per=sample,"
+                        "seed=4",), 100),
 }
 
 
@@ -380,12 +430,14 @@ def _first_times(run: RunResult) -> dict[str, float]:
 
 @pytest.mark.parametrize("case", sorted(RIDE_FAULTS))
 def test_fixed_backend_rides_through_as_the_float_one(case: str) -> None:
-    flt, fix = _runs(RIDE_FAULTS[case], duration_s=2.6)
+    faults, fewest = RIDE_FAULTS[case]
+    flt, fix = _runs(faults, duration_s=2.6)
     assert type(fix.ctrl.predictor) is FixedSamplePredictor
     assert type(flt.ctrl.predictor) is SamplePredictor
+    assert fix.ctrl.predictor.agreement.max_ratio > 0.05  # the fixed check judged the samples
     assert fix.states_seen() == flt.states_seen() == {"RUNNING"}  # no torque cut
     assert fix.ctrl.safety.fault == flt.ctrl.safety.fault == 0
-    assert fix.ctrl.predicted_cycles == flt.ctrl.predicted_cycles >= 50
+    assert fix.ctrl.predicted_cycles == flt.ctrl.predicted_cycles >= fewest
     assert np.all(np.isfinite(fix.torque_nm)) and np.max(np.abs(fix.torque_nm)) <= 50.0
     diff = abs(fix.max_abs_pitch_deg - flt.max_abs_pitch_deg)
     print(f"{case}: max |pitch| float {flt.max_abs_pitch_deg:.4f}°, fixed "
