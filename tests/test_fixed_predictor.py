@@ -34,6 +34,7 @@ integer operation makes a temporary int, freed within the cycle).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,9 +49,16 @@ from firmware_py.fixed.agreement import FixedAgreementCheck
 from firmware_py.fixed.predictor import FixedSamplePredictor
 from firmware_py.fixed.qmath import SIN_ERROR_BOUND
 from firmware_py.fixed.select import make_predictor
+from firmware_py.fixed.step import FixedControlStep
 from firmware_py.predictor import G_STANDARD, SamplePredictor
 from firmware_py.safety import LifeState, SafetyConfig
-from firmware_py.signals import MEASUREMENT_FIELDS, Measurements
+from firmware_py.signals import (
+    FAULT_NONFINITE_INPUT,
+    MEASUREMENT_FIELDS,
+    Commands,
+    Measurements,
+    TorqueOutput,
+)
 
 P = 0.002
 L = 2.0 ** -24  # Q8.24 LSB
@@ -394,6 +402,24 @@ def test_the_page_states_the_constants_and_the_asserted_margin() -> None:
     assert f"({q.agreement.max_rate_change_rad_s2:.0f} rad/s² on the default config" in flat
     assert f"one generated ride ({sum(s[0] for s in SCHEDULE)} cycles)" in flat
     assert f"max |pitch| within {PITCH_MARGIN_DEG}° of the float run" in flat
+
+
+def test_a_non_finite_reading_is_left_for_the_step_and_an_unfit_model_is_refused() -> None:
+    q = FixedSamplePredictor(CFG, P)
+    q.start(0.0, 0.0, 0.0)
+    m = Measurements()
+    m.gyro_x_rad_s = math.nan
+    m.left_rel_rate_rad_s = math.inf
+    assert q.fill(m, True, True, False, P)  # the right wheel synthesized, no exception
+    assert math.isnan(m.gyro_x_rad_s) and m.left_rel_rate_rad_s == math.inf  # left as read
+    assert math.isfinite(m.right_rel_rate_rad_s)
+    step = FixedControlStep(CFG)
+    out = TorqueOutput()
+    step.update(m, Commands(), P, out)
+    assert out.fault & FAULT_NONFINITE_INPUT and out.torque_left_nm == 0.0  # the step refuses
+    bad = dataclasses.replace(CFG, ref_torque_per_pitch_accel_nm_s2_rad=-0.001)  # B4 = −1000
+    with pytest.raises(ValueError, match=r"A43 = .* does not fit Q8\.24"):
+        FixedSamplePredictor(bad, P)
 
 
 def test_make_predictor_builds_the_backends_twin() -> None:

@@ -25,6 +25,7 @@ from firmware_py.fixed.qmath import (
     FRAC16,
     FRAC24,
     ONE24,
+    Q_MAX,
     add,
     check_fits,
     cos24,
@@ -54,7 +55,11 @@ class FixedAgreementCheck:
         self.resync_after = resync_after
         self.half_track_over_r = check_fits("track_width_m", 0.5 * track_width_m / radius_m,
                                             FRAC24)
-        self.slope = check_fits("torque_limit_nm", self.max_rate_change_rad_s2, FRAC16)
+        if not self.max_rate_change_rad_s2 < Q_MAX / (1 << FRAC16):
+            raise ValueError(f"FixedAgreementCheck: the bound's slope a_max/R = "
+                             f"{self.max_rate_change_rad_s2:.6g} rad/s² does not fit Q15.16 "
+                             f"(< 32768); check the nominal model and wheel_radius_m")
+        self.slope = to_q(self.max_rate_change_rad_s2, FRAC16)
         self.noise = to_q(noise_rad_s, FRAC24)
         self.left = 0
         self.right = 0

@@ -114,13 +114,10 @@ class FixedSamplePredictor:
         self.gain = wheel_rate_kalman_gain(self.a43, self.a23, self.radius_m, period_s)
         self.disturbance_time_constant_s = disturbance_time_constant_s
         self.sync_time_constant_s = sync_time_constant_s
-        self.agreement = FixedAgreementCheck(
-            c.wheel_radius_m, c.track_width_m,
-            max_axle_accel_m_s2(self.a23, self.b2, 2.0 * c.torque_limit_nm, c.fall_limit_rad))
-        self.q_a43 = _const("A43", self.a43)
-        self.q_b4 = _const("B4", self.b4)
-        self.q_a23 = _const("A23", self.a23)
-        self.q_b2 = _const("B2", self.b2)
+        self.q_a43 = _const("A43 = -ref_torque_per_lean_nm_rad·B4", self.a43)
+        self.q_b4 = _const("B4 = 1/ref_torque_per_pitch_accel_nm_s2_rad", self.b4)
+        self.q_a23 = _const("A23 = ref_accel_per_lean_m_s2_rad + A43·B2/B4", self.a23)
+        self.q_b2 = _const("B2 = -ref_flat_rate_gain_m_rad·B4", self.b2)
         self.q_gain = (_const("K_theta", self.gain[0]), _const("K_omega", self.gain[1]),
                        _const("K_v", self.gain[2]))
         self.q_inv_r = check_fits("wheel_radius_m", 1.0 / c.wheel_radius_m, FRAC24)
@@ -134,6 +131,9 @@ class FixedSamplePredictor:
         self.q_tau_d = _const("disturbance_time_constant_s", disturbance_time_constant_s)
         if self.q_period <= 0:
             raise ValueError(f"period_s must be at least one Q8.24 LSB, got {period_s!r}")
+        self.agreement = FixedAgreementCheck(
+            c.wheel_radius_m, c.track_width_m,
+            max_axle_accel_m_s2(self.a23, self.b2, 2.0 * c.torque_limit_nm, c.fall_limit_rad))
         self.reset()
 
     # ---------------------------------------------------------------- the state, as floats
