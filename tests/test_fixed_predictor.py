@@ -43,6 +43,7 @@ import numpy as np
 import pytest
 from lockstep_rig import RunResult, run_lockstep
 
+import firmware_py.app as app_module
 from etwrv.bench.alloc import STATE_NOISE_BLOCKS, net_blocks, process_blocks
 from firmware_py.control.config import ControlConfig
 from firmware_py.fixed.agreement import FixedAgreementCheck
@@ -401,7 +402,9 @@ def test_the_page_states_the_constants_and_the_asserted_margin() -> None:
     assert f"up to {_printed(worst)} relative" in flat
     assert f"({q.agreement.max_rate_change_rad_s2:.0f} rad/s² on the default config" in flat
     assert f"one generated ride ({sum(s[0] for s in SCHEDULE)} cycles)" in flat
-    assert f"max |pitch| within {PITCH_MARGIN_DEG}° of the float run" in flat
+    assert f"in the fault's window) within {PITCH_MARGIN_DEG}° of the float run" in flat
+    assert f"within {PITCH_MARGIN_DEG}° of each other at every sample" in flat
+    assert f"IMU lost for good: within {LOST_APART_DEG:.0f}°, and no more than twice" in flat
 
 
 def test_a_non_finite_reading_is_left_for_the_step_and_an_unfit_model_is_refused() -> None:
@@ -435,18 +438,32 @@ START_S = 1.5
 # The fixed step alone differs by 0.02° with no fault (the "no-fault" case); the predictor twin
 # may not add more than ten times that. Measured 0.008–0.03° (docs/fixed_point.md).
 PITCH_MARGIN_DEG = 0.25
+LOST_APART_DEG = 1.0  # measured 0.40° (the fixed step with the float predictor: 0.42°)
 # (faults, fewest predicted cycles): no fault (the fixed step's own difference), the gap, loss.
-RIDE_FAULTS: dict[str, tuple[tuple[str, ...], int]] = {
-    "no-fault": ((), 0),
-    "imu-gap-100ms": ((f"gap:target=imu,start_s={START_S},duration_s=0.1",), 50),
+LOST_APART_DEG = 1.0  # measured 0.40° (the fixed step with the float predictor: 0.42°)
+# (faults, fewest predicted cycles, the window from the fault's start to 0.5 s after its end)
+RIDE_FAULTS: dict[str, tuple[tuple[str, ...], int, tuple[float, float]]] = {
+    "no-fault": ((), 0, (START_S, 2.6)),
+    "imu-gap-100ms": ((f"gap:target=imu,start_s={START_S},duration_s=0.1",), 50,
+                      (START_S, START_S + 0.6)),
     "imu-loss-20pct": (("loss:target=imu,start_s=0.5,duration_s=2.0,magnitude=20,per=sample,"
-                        "seed=4",), 100),
+                        "seed=4",), 100, (0.5, 2.6)),
 }
 
 
 def _runs(faults: tuple[str, ...], **kw: object) -> tuple[RunResult, RunResult]:
     return (run_lockstep(faults=faults, backend="float", **kw),  # type: ignore[arg-type]
             run_lockstep(faults=faults, backend="fixed", **kw))  # type: ignore[arg-type]
+
+
+def _max_pitch_deg(run: RunResult, where: np.ndarray) -> float:
+    return float(np.degrees(np.max(np.abs(run.pitch_rad[where]))))
+
+
+def _apart_deg(a: RunResult, b: RunResult, n: int) -> float:
+    """The largest |pitch_a(t) − pitch_b(t)| over the first n samples (the same clock)."""
+    assert np.array_equal(a.t_s[:n], b.t_s[:n])
+    return float(np.degrees(np.max(np.abs(a.pitch_rad[:n] - b.pitch_rad[:n]))))
 
 
 def _first_times(run: RunResult) -> dict[str, float]:
@@ -456,7 +473,7 @@ def _first_times(run: RunResult) -> dict[str, float]:
 
 @pytest.mark.parametrize("case", sorted(RIDE_FAULTS))
 def test_fixed_backend_rides_through_as_the_float_one(case: str) -> None:
-    faults, fewest = RIDE_FAULTS[case]
+    faults, fewest, (t0, t1) = RIDE_FAULTS[case]
     flt, fix = _runs(faults, duration_s=2.6)
     assert type(fix.ctrl.predictor) is FixedSamplePredictor
     assert type(flt.ctrl.predictor) is SamplePredictor
@@ -466,16 +483,28 @@ def test_fixed_backend_rides_through_as_the_float_one(case: str) -> None:
     assert fix.ctrl.predicted_cycles == flt.ctrl.predicted_cycles >= fewest
     assert np.all(np.isfinite(fix.torque_nm)) and np.max(np.abs(fix.torque_nm)) <= 50.0
     diff = abs(fix.max_abs_pitch_deg - flt.max_abs_pitch_deg)
+    window = [_max_pitch_deg(run, (run.t_s >= t0) & (run.t_s <= t1)) for run in (flt, fix)]
+    apart = _apart_deg(flt, fix, len(flt.t_s))
     print(f"{case}: max |pitch| float {flt.max_abs_pitch_deg:.4f}°, fixed "
-          f"{fix.max_abs_pitch_deg:.4f}°, difference {diff:.4f}°")
-    assert diff <= PITCH_MARGIN_DEG
+          f"{fix.max_abs_pitch_deg:.4f}°, difference {diff:.4f}°; in the window {t0}-{t1} s "
+          f"float {window[0]:.4f}°, fixed {window[1]:.4f}°; pitch apart at most {apart:.4f}°")
+    assert diff <= PITCH_MARGIN_DEG and abs(window[1] - window[0]) <= PITCH_MARGIN_DEG
+    assert apart <= PITCH_MARGIN_DEG
     assert abs(fix.speed_m_s[-1] - flt.speed_m_s[-1]) < 0.02
 
 
-def test_fixed_backend_imu_lost_for_good_riding_as_the_float_one() -> None:
+def test_fixed_backend_imu_lost_for_good_riding_as_the_float_one(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     hold_s = 5.0
-    flt, fix = _runs(("gap:target=imu,start_s=3.0",), duration_s=12.0,
-                     safety=SafetyConfig(degraded_hold_s=hold_s))
+    kw: dict[str, object] = {"duration_s": 12.0,
+                             "safety": SafetyConfig(degraded_hold_s=hold_s)}
+    flt, fix = _runs(("gap:target=imu,start_s=3.0",), **kw)
+    # The fixed step with the float predictor (the fixed app before the twin), for comparison.
+    monkeypatch.setattr(app_module, "make_predictor",
+                        lambda c, period_s, backend: SamplePredictor(c, period_s))
+    mixed = run_lockstep(faults=("gap:target=imu,start_s=3.0",), backend="fixed",
+                         **kw)  # type: ignore[arg-type]
+    assert type(mixed.ctrl.predictor) is SamplePredictor
     assert type(fix.ctrl.predictor) is FixedSamplePredictor
     t_flt, t_fix = _first_times(flt), _first_times(fix)
     assert t_fix.keys() == t_flt.keys() == {"RUNNING", "DEGRADED", "SAFE"}
@@ -492,6 +521,16 @@ def test_fixed_backend_imu_lost_for_good_riding_as_the_float_one() -> None:
         assert np.all(np.abs(run.speed_m_s[stop]) < 0.1)  # stopped and held upright
         assert np.all(np.abs(run.pitch_rad[stop]) < np.radians(12.0))
         assert np.max(np.abs(run.torque_nm)) <= 50.0
+    # Without the IMU the pitch is estimated from the wheels through a slow observer (poles
+    # down to −0.68 1/s), so the two loops' small differences last: the trajectories are
+    # bounded by LOST_APART_DEG, and the twin must not widen the fixed step's own gap more
+    # than twofold.
+    t_mixed = _first_times(mixed)["SAFE"]
+    n = int(np.searchsorted(flt.t_s, min(t_flt["SAFE"], t_fix["SAFE"], t_mixed)))
+    apart, apart_mixed = _apart_deg(flt, fix, n), _apart_deg(flt, mixed, n)
+    print(f"imu lost for good: pitch apart at most {apart:.4f}° before SAFE (the fixed step "
+          f"with the float predictor: {apart_mixed:.4f}°, SAFE at {t_mixed:.3f} s)")
+    assert apart <= LOST_APART_DEG and apart <= 2.0 * apart_mixed
     print(f"imu lost for good: DEGRADED {t_fix['DEGRADED']:.3f} s (both), SAFE float "
           f"{t_flt['SAFE']:.3f} s, fixed {t_fix['SAFE']:.3f} s; max |pitch| before SAFE float "
           f"{pitches[0]:.4f}°, fixed {pitches[1]:.4f}°")
