@@ -55,7 +55,7 @@ class AppConfig:
     rate_hz: float = 500.0
     trigger: Trigger = Trigger.TIMER
     controller: Controller = Controller.FWNN
-    backend: Backend = Backend.FLOAT  # control-step arithmetic (FIXED: the Q-format twin)
+    backend: Backend = Backend.FLOAT  # step and predictor arithmetic (FIXED: the Q-format twins)
     # The limits (torque, fall) are ControlConfig's only; the safety monitor is given them.
     control: ControlConfig = field(default_factory=ControlConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
