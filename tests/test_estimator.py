@@ -67,7 +67,7 @@ def test_gyro_integration_follows_fast_motion() -> None:
 def test_a_late_cycle_brings_one_sample_not_a_stalls_worth(backend: str) -> None:
     """After a host stall the cycle's dt is the stall (35 ms here): the gyro and the yaw
     integrate all of it, but the one sample moves the derivative filters and the
-    accelerometer's pull by one filter_max_dt_s step only. A real-time run (fig3 riding, a
+    accelerometer's pull by one filter_max_dt_s step at most. A real-time run (fig3 riding, a
     35 ms stall of the controller while the vehicle accelerated) moved the estimate by 0.8° in
     that cycle with the stall's dt in both: 17 samples' pull from one sample's accelerometer,
     whose dynamic error (a lagging v̇ and ω̇_p) is what the pull must not multiply."""
@@ -106,9 +106,11 @@ def test_a_late_cycle_brings_one_sample_not_a_stalls_worth(backend: str) -> None
 
     p0, on_time = run(0.002)
     p0_late, late = run(0.035)
+    _, at_cap = run(cfg.filter_max_dt_s)
     assert p0 == pytest.approx(th, abs=1e-5) and p0_late == pytest.approx(p0, abs=1e-12)
-    step = on_time - p0
-    assert step < -1e-4  # the sample does pull (an accelerating axle reads as a lean)
-    # One sample's pull, whatever the dt (with the stall's dt as the weight: 0.6° here).
-    assert late - p0 == pytest.approx(step, rel=0.05, abs=1e-6)
+    assert on_time - p0 < -1e-4  # the sample does pull (an accelerating axle reads as a lean)
+    assert cfg.filter_max_dt_s == pytest.approx(0.004)  # two 500 Hz periods: normal jitter
+    # The 35 ms cycle pulls as a filter_max_dt_s one (with the stall's dt as the weight: 0.6°
+    # here); the gyro reads 0, so the pitch moves by the pull alone.
+    assert late - p0 == pytest.approx(at_cap - p0, rel=1e-6, abs=1e-9)
     assert abs(late - p0) < math.radians(0.1)

@@ -59,9 +59,10 @@ class ControlConfig:
     # Estimator.
     tilt_time_constant_s: float = 0.8  # complementary filter crossover
     accel_filter_time_constant_s: float = 0.03  # v̇ and ω̇_p used to correct the accelerometer
-    # One sample moves those filters and the accelerometer's pull by at most this step (one
-    # 500 Hz period): a cycle late by a host stall brings one sample, not a stall's worth.
-    filter_max_dt_s: float = 0.002
+    # One sample moves those filters and the accelerometer's pull by at most this step (two
+    # 500 Hz periods: a real-time cycle's normal jitter is within it, a stall's cycle is not):
+    # a cycle late by a host stall brings one sample, not a stall's worth.
+    filter_max_dt_s: float = 0.004
     yaw_gyro_weight: float = 0.5  # yaw rate = w·gyro + (1 − w)·odometry
     gyro_saturation_rad_s: float = 2.79  # 160 °/s: at or beyond, the gyro is not trusted for yaw
     # Posture and speed sliding law (eqs 28, 30, 34; with the integral speed error, control.md).
