@@ -34,7 +34,32 @@ def max_axle_accel_m_s2(a23: float, b2: float, torque_total_nm: float,
     return abs(b2) * torque_total_nm + abs(a23) * math.sin(fall_limit_rad)
 
 
-class AgreementCheck:
+class AgreementCounters:
+    """The per-source counters and the reference state both twins of the check share."""
+
+    left: int
+    right: int
+    imu: int
+    _have: bool
+    _run: int
+
+    def reset(self) -> None:
+        """Forget the reference (the next sample where all three are new becomes it)."""
+        self._have = False
+        self._run = 0
+
+    @property
+    def total(self) -> int:
+        """Disagreements of every source."""
+        return self.left + self.right + self.imu
+
+    def counts(self) -> dict[str, int]:
+        """The counters by name (for statistics; allocates)."""
+        return {"agreement_left": self.left, "agreement_right": self.right,
+                "agreement_imu": self.imu}
+
+
+class AgreementCheck(AgreementCounters):
     """Wheels against the IMU, per cycle (see the module docstring)."""
 
     def __init__(self, radius_m: float, track_width_m: float, max_accel_m_s2: float,
@@ -60,20 +85,6 @@ class AgreementCheck:
         self._wp = 0.0
         self._r = 0.0
 
-    def reset(self) -> None:
-        """Forget the reference (the next sample where all three are new becomes it)."""
-        self._have = False
-        self._run = 0
-
-    @property
-    def total(self) -> int:
-        """Disagreements of every source."""
-        return self.left + self.right + self.imu
-
-    def counts(self) -> dict[str, int]:
-        """The counters by name (for statistics; allocates)."""
-        return {"agreement_left": self.left, "agreement_right": self.right,
-                "agreement_imu": self.imu}
 
     def check(self, m: Measurements, imu_new: bool, left_new: bool, right_new: bool,
               pitch_rad: float, now_s: float) -> int:

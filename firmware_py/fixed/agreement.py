@@ -20,7 +20,7 @@ check. Real-time safe after construction: ``check`` allocates nothing of ours.
 
 from __future__ import annotations
 
-from firmware_py.agreement import DROP_IMU, DROP_LEFT, DROP_RIGHT
+from firmware_py.agreement import DROP_IMU, DROP_LEFT, DROP_RIGHT, AgreementCounters
 from firmware_py.fixed.qmath import (
     FRAC16,
     FRAC24,
@@ -40,7 +40,7 @@ from firmware_py.fixed.qmath import (
 _INV24 = 1.0 / ONE24
 
 
-class FixedAgreementCheck:
+class FixedAgreementCheck(AgreementCounters):
     """Wheels against the IMU, per cycle, in Q8.24 (see the module docstring)."""
 
     def __init__(self, radius_m: float, track_width_m: float, max_accel_m_s2: float,
@@ -78,20 +78,6 @@ class FixedAgreementCheck:
         """Largest |residual|/bound seen while all agreed (the float check's statistic)."""
         return self.max_ratio_q * _INV24
 
-    def reset(self) -> None:
-        """Forget the reference (the next sample where all three are new becomes it)."""
-        self._have = False
-        self._run = 0
-
-    @property
-    def total(self) -> int:
-        """Disagreements of every source."""
-        return self.left + self.right + self.imu
-
-    def counts(self) -> dict[str, int]:
-        """The counters by name (for statistics; allocates)."""
-        return {"agreement_left": self.left, "agreement_right": self.right,
-                "agreement_imu": self.imu}
 
     def check(self, gyro_x: int, gyro_y: int, gyro_z: int, left_rate: int, right_rate: int,
               imu_new: bool, left_new: bool, right_new: bool, pitch: int, dt: int) -> int:
