@@ -3,6 +3,7 @@
 
     python tools/speed_ratio_study.py record [--seeds 3-10] [--jobs 2]   # about 1.5 min, 2 cores
     python tools/speed_ratio_study.py render                              # the table of safety.md
+    python tools/speed_ratio_study.py residual [--seeds 3-10]             # what θ_acc's error is
 
 The campaign judges issue 16's bar (speed RMS within 1.5x of no fault) on one run of each
 fault case against the mean of its no-fault case on six noise seeds: a small error (a few
@@ -24,6 +25,11 @@ scenario's noise seed and the fault's draw), and reports per case:
   because ∫ω̇ dt telescopes to a rate difference; on a predicted cycle the accelerometer is
   not used, the cancellation breaks, and what remains is a slow pitch error the speed loop
   sees as a lean.
+
+``residual`` measures that error on the no-fault runs (standing and riding): θ_acc − θ_p
+(the plant's pitch), its autocorrelation over a few cycles, its correlation with the errors of
+the estimator's v̇ and ω̇_p against the plant's, and the wheel-torque sum's spread and
+autocorrelation (docs/data/speed-ratio-residual.json, the second table of docs/safety.md).
 
 ``--out`` writes docs/data/speed-ratio-study.json (with the command, commit and date);
 ``render`` prints the markdown table docs/safety.md carries (tests/test_speed_ratio_study.py
@@ -47,9 +53,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from lockstep_rig import run_lockstep  # the tests' rig, found by path
 
 from etwrv.faults.matrix import Case, case_scenario, load_matrix
+from plant_emulator.dynamics import PITCH_RAD
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "docs" / "data" / "speed-ratio-study.json"
+RESIDUAL = ROOT / "docs" / "data" / "speed-ratio-residual.json"
+LAGS = 8  # cycles of autocorrelation reported
 BLOCK_S = 0.25
 # (label, matrix case, extra fault parameters): the campaign's riding loss and jitter cases,
 # and the loss cases again with whole samples dropped (the bar's wording: "20 % of IMU
@@ -126,6 +135,92 @@ def measure(job: tuple[str, str, str, int]) -> dict[str, float]:
             "pull_lf_mrad": float(np.std(blocks) * 1e3)}
 
 
+def _autocorr(x: np.ndarray, lags: int) -> list[float]:
+    x = x - x.mean()
+    return [float(np.dot(x[:-k], x[k:]) / np.dot(x, x)) for k in range(1, lags + 1)]
+
+
+def measure_residual(job: tuple[str, int, bool]) -> dict[str, object]:
+    """One no-fault run: θ_acc's error against the plant and what it follows (``ideal``: the
+    scenario's IMU without noise and bias)."""
+    name, seed, ideal = job
+    case = _case(name)
+    scenario = dataclasses.replace(case_scenario(case), seed=seed)
+    if ideal:
+        scenario = dataclasses.replace(
+            scenario, sensors=dataclasses.replace(scenario.sensors, noise=False))
+    rows: list[tuple[float, ...]] = []
+
+    def on_cycle(emu, ctrl) -> None:  # type: ignore[no-untyped-def]
+        # After the cycle, before its torque frames reach the plant: the plant's accelerations
+        # under the torque the sample was measured with.
+        est = ctrl.step.estimator
+        st = emu.sim.vehicle.state
+        v_dot, w_dot, _ = emu.sim.vehicle.accelerations()
+        rows.append((emu.sim.t_s, est.accel_tilt_rad - st[PITCH_RAD],
+                     est.accel_m_s2 - v_dot, est.pitch_acc_rad_s2 - w_dot,
+                     ctrl.out.torque_left_nm + ctrl.out.torque_right_nm))
+
+    run_lockstep(duration_s=scenario.duration_s, scenario=scenario, on_cycle=on_cycle)
+    a = np.array(rows, dtype=float)
+    a = a[a[:, 0] >= case.onset_s]
+    err, v_err, w_err, torque = a[:, 1], a[:, 2], a[:, 3], a[:, 4]
+    return {"residual_std_mrad": float(err.std() * 1e3),
+            "residual_autocorr": _autocorr(err, LAGS),
+            "corr_accel_error": float(np.corrcoef(err, v_err)[0, 1]),
+            "corr_pitch_accel_error": float(np.corrcoef(err, w_err)[0, 1]),
+            "accel_error_std_m_s2": float(v_err.std()),
+            "torque_sum_std_nm": float(torque.std()),
+            "torque_autocorr": _autocorr(torque, LAGS)}
+
+
+def record_residual(seeds: list[int], jobs: int) -> dict[str, object]:
+    names = (("riding", "loss-imu-20pct-riding", False),
+             ("standing", "loss-imu-20pct-standing", False),
+             ("standing, ideal IMU", "loss-imu-20pct-standing", True))
+    jobs_list = [(name, seed, ideal) for _, name, ideal in names for seed in seeds]
+    with Pool(jobs) as pool:
+        results = pool.map(measure_residual, jobs_list)
+    rows = []
+    for label, name, ideal in names:
+        mine = [r for (n, _, i), r in zip(jobs_list, results, strict=True)
+                if n == name and i == ideal]
+        row: dict[str, object] = {"case": f"{label}: no fault"}
+        for key in mine[0]:
+            values = np.array([r[key] for r in mine], dtype=float)
+            row[key] = values.mean(axis=0).tolist() if values.ndim > 1 else float(values.mean())
+        row["residual_std_mrad_by_seed"] = [r["residual_std_mrad"] for r in mine]
+        rows.append(row)
+    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+                            capture_output=True, text=True).stdout.strip()
+    return {"command": "python tools/speed_ratio_study.py residual --seeds "
+                       f"{seeds[0]}-{seeds[-1]} --jobs {jobs}",
+            "commit": commit, "date": datetime.datetime.now(datetime.UTC)
+            .strftime("%Y-%m-%dT%H%MZ"), "seeds": seeds, "rows": rows}
+
+
+def render_residual(data: dict) -> str:
+    """The residual table of docs/safety.md."""
+    seeds = data["seeds"]
+    lags = ", ".join(str(k) for k in range(1, LAGS + 1))
+    lines = [f"Measured by `{data['command']}` at {data['commit']} on {data['date']} "
+             f"(no fault, seeds {seeds[0]}-{seeds[-1]}, means over seeds; lockstep, 500 Hz):",
+             "",
+             "| run | θ_acc − θ_p, std | its autocorrelation, lags "
+             f"{lags} cycles | correlation with the v̇ error / the ω̇_p error "
+             f"| v̇ error, std | torque sum, std | its autocorrelation, lags {lags} |",
+             "|---|---|---|---|---|---|---|"]
+    for r in data["rows"]:
+        ac = " ".join(f"{x:+.2f}" for x in r["residual_autocorr"])
+        tac = " ".join(f"{x:+.2f}" for x in r["torque_autocorr"])
+        lines.append(
+            f"| {r['case']} | {r['residual_std_mrad']:.1f} mrad | {ac} "
+            f"| {r['corr_accel_error']:+.3f} / {r['corr_pitch_accel_error']:+.3f} "
+            f"| {r['accel_error_std_m_s2']:.2f} m/s² | {r['torque_sum_std_nm']:.2f} N·m "
+            f"| {tac} |")
+    return "\n".join(lines) + "\n"
+
+
 def record(seeds: list[int], jobs: int) -> dict[str, object]:
     jobs_list = [(label, name, extra, seed) for label, name, extra in CASES for seed in seeds]
     with Pool(jobs) as pool:
@@ -195,11 +290,24 @@ def main(argv: list[str] | None = None) -> int:
     rec.add_argument("--jobs", type=int, default=2)
     rec.add_argument("--out", type=Path, default=DATA)
     sub.add_parser("render", help="print the table of the committed study")
+    res = sub.add_parser("residual", help="measure θ_acc's error (no fault) and write --out")
+    res.add_argument("--seeds", type=_seeds, default=_seeds("3-10"))
+    res.add_argument("--jobs", type=int, default=2)
+    res.add_argument("--out", type=Path, default=RESIDUAL)
+    sub.add_parser("render-residual", help="print the residual table of the committed data")
     args = p.parse_args(argv)
     if args.cmd == "record":
         data = record(args.seeds, max(1, args.jobs))
         args.out.write_text(json.dumps(data, indent=1) + "\n")
         print(render(data), end="")
+        return 0
+    if args.cmd == "residual":
+        data = record_residual(args.seeds, max(1, args.jobs))
+        args.out.write_text(json.dumps(data, indent=1) + "\n")
+        print(render_residual(data), end="")
+        return 0
+    if args.cmd == "render-residual":
+        print(render_residual(json.loads(RESIDUAL.read_text())), end="")
         return 0
     print(render(json.loads(DATA.read_text())), end="")
     return 0

@@ -45,6 +45,7 @@ class StateEstimator:
         self.yaw_rate_rad_s = 0.0
         self.accel_m_s2 = 0.0
         self.pitch_acc_rad_s2 = 0.0
+        self.accel_tilt_rad = 0.0  # θ_acc of the last sample (what the accelerometer says)
         self.initialised = False
         self._last_speed = 0.0
         self._last_rate = 0.0
@@ -81,6 +82,7 @@ class StateEstimator:
         fx = m.accel_x_m_s2 - (a * co + h * wdot - xm * rate * rate)
         fz = m.accel_z_m_s2 - (a * s - h * rate * rate - xm * wdot)
         th_acc = math.atan2(-fx, fz)
+        self.accel_tilt_rad = th_acc
         # Complementary filter: gyro integration, accelerometer pull with time constant tau.
         k = fdt / (c.tilt_time_constant_s + fdt) if accel_valid else 0.0
         th_pred = th + rate * dt_s
