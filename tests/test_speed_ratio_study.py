@@ -91,3 +91,58 @@ def test_the_committed_figures_are_what_the_code_gives(study) -> None:  # type: 
         assert got["speed_rms_mm_s"] == pytest.approx(rows[label]["speed_rms_mm_s"][0],
                                                       rel=1e-9), (
             f"{label}: the study is stale; re-run `python tools/speed_ratio_study.py record`")
+
+
+RESIDUAL = ROOT / "docs" / "data" / "speed-ratio-residual.json"
+
+
+def _residual_section() -> str:
+    page = (ROOT / "docs" / "safety.md").read_text()
+    m = re.search(r"<!-- speed-ratio-residual -->\n(.*?)<!-- /speed-ratio-residual -->", page,
+                  re.S)
+    assert m, "docs/safety.md lost its speed-ratio-residual section"
+    return m.group(1)
+
+
+def test_page_is_the_rendering_of_the_committed_residual(study) -> None:  # type: ignore[no-untyped-def]
+    tool, _ = study
+    assert _residual_section() == tool.render_residual(json.loads(RESIDUAL.read_text())), (
+        "docs/safety.md's residual table differs from the committed data: paste "
+        "`python tools/speed_ratio_study.py render-residual` between the markers")
+
+
+def test_what_the_page_says_of_the_residual(study) -> None:  # type: ignore[no-untyped-def]
+    tool, data = study
+    res = json.loads(RESIDUAL.read_text())
+    assert res["seeds"] == data["seeds"]
+    rows = {r["case"]: r for r in res["rows"]}
+    assert list(rows) == ["riding: no fault", "standing: no fault",
+                          "standing, ideal IMU: no fault"]
+    for r in rows.values():
+        assert len(r["residual_autocorr"]) == len(r["torque_autocorr"]) == tool.LAGS
+        # "θ_acc is wrong by tens of mrad on every sample ... its correlation with the v̇
+        # error is +0.99"
+        assert r["residual_std_mrad"] > 10.0
+        assert r["corr_accel_error"] > 0.985
+        # "its autocorrelation turns negative within 2-4 cycles"
+        assert min(r["residual_autocorr"][1:4]) < -0.2
+    # "the torque ... moves by 5-6 N·m ...; with an ideal IMU ... 2.8 N·m and θ_acc's error
+    # is 21.5 mrad"
+    for name in ("riding: no fault", "standing: no fault"):
+        assert 4.5 < rows[name]["torque_sum_std_nm"] < 6.5, name
+    ideal = rows["standing, ideal IMU: no fault"]
+    assert round(ideal["torque_sum_std_nm"], 1) == 2.8
+    assert round(ideal["residual_std_mrad"], 1) == 21.5
+    assert ideal["residual_std_mrad"] < rows["standing: no fault"]["residual_std_mrad"]
+
+
+def test_the_committed_residual_is_what_the_code_gives(study) -> None:  # type: ignore[no-untyped-def]
+    tool, _ = study
+    res = json.loads(RESIDUAL.read_text())
+    seed = res["seeds"][0]
+    got = tool.measure_residual(("loss-imu-20pct-standing", seed, False))
+    row = next(r for r in res["rows"] if r["case"] == "standing: no fault")
+    assert got["residual_std_mrad"] == pytest.approx(row["residual_std_mrad_by_seed"][0],
+                                                     rel=1e-9), (
+        "the residual data is stale; re-run `python tools/speed_ratio_study.py residual "
+        "--seeds 3-18`")

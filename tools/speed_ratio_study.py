@@ -20,11 +20,11 @@ scenario's noise seed and the fault's draw), and reports per case:
 * ``pull_lf_mrad``: the low-frequency part of the tilt filter's accelerometer pull, the standard
   deviation of its 0.25 s sums (firmware_py/control/estimator.py: each cycle the pitch moves by
   gyro·dt plus k·(θ_acc − θ); the pull is that second term). It is the mechanism: θ_acc carries
-  a cycle-to-cycle error of tens of mrad (the chassis's ω̇ follows the cycle-to-cycle torque;
-  the estimator's ω̇ is a 30 ms filtered derivative). Summed over consecutive cycles it cancels,
-  because ∫ω̇ dt telescopes to a rate difference; on a predicted cycle the accelerometer is
-  not used, the cancellation breaks, and what remains is a slow pitch error the speed loop
-  sees as a lean.
+  an error of tens of mrad on every sample (the chassis's real acceleration from the
+  cycle-to-cycle torque noise, which the estimator's v̇, a 30 ms filtered derivative, cannot
+  follow). Summed over consecutive cycles it cancels, because ∫v̇ dt telescopes to a speed
+  change; on a predicted cycle the accelerometer is not used, the cancellation breaks, and
+  what remains is a slow pitch error the speed loop sees as a lean.
 
 ``residual`` measures that error on the no-fault runs (standing and riding): θ_acc − θ_p
 (the plant's pitch), its autocorrelation over a few cycles, its correlation with the errors of
