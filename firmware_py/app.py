@@ -316,12 +316,15 @@ class ControllerApp:
             self._blocks.append(block)
             i = self._row = 0
         latency = math.nan
-        if self.safety.torque_allowed and self.hw.imu_cycle == cycle:
-            latency = time.monotonic() - self.hw.sample_mono_s
+        age = math.nan  # the IMU sample of this cycle: arrival - measurement (imu_reader.py)
+        if self.hw.imu_cycle == cycle:
+            age = self.hw.imu.sample_age_s
+            if self.safety.torque_allowed:
+                latency = time.monotonic() - self.hw.sample_mono_s
         step, out = self.step, self.out
         fill_trace_row(block[i], mono_s, cycle, int(self.safety.state), step.pitch_rad,
                        step.speed_m_s, step.yaw_rad, self.safety.fault | out.fault,
-                       out.torque_left_nm, out.torque_right_nm, latency)
+                       out.torque_left_nm, out.torque_right_nm, latency, age)
         self._row = i + 1
 
     # ------------------------------------------------------------------ run and results

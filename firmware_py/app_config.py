@@ -18,7 +18,7 @@ from firmware_py.tiltback import TiltBackConfig
 # build); tests/test_app_structure.py checks that the two agree.
 TRACE_COLUMNS: tuple[str, ...] = (
     "mono_s", "cycle", "state", "est_pitch_rad", "est_speed_m_s", "est_yaw_rad", "fault",
-    "torque_left_nm", "torque_right_nm", "latency_s",
+    "torque_left_nm", "torque_right_nm", "latency_s", "imu_age_s",
 )
 COL_MONO_S: Final = 0
 COL_CYCLE: Final = 1
@@ -30,11 +30,12 @@ COL_FAULT: Final = 6
 COL_TORQUE_LEFT_NM: Final = 7
 COL_TORQUE_RIGHT_NM: Final = 8
 COL_LATENCY_S: Final = 9
+COL_IMU_AGE_S: Final = 10
 
 
 def fill_trace_row(row: np.ndarray, mono_s: float, cycle: int, state: int, pitch_rad: float,
                    speed_m_s: float, yaw_rad: float, fault: int, torque_left_nm: float,
-                   torque_right_nm: float, latency_s: float) -> None:
+                   torque_right_nm: float, latency_s: float, imu_age_s: float) -> None:
     """Write one controller trace row in place (real-time safe: no allocation of ours)."""
     row[COL_MONO_S] = mono_s
     row[COL_CYCLE] = cycle
@@ -46,6 +47,7 @@ def fill_trace_row(row: np.ndarray, mono_s: float, cycle: int, state: int, pitch
     row[COL_TORQUE_LEFT_NM] = torque_left_nm
     row[COL_TORQUE_RIGHT_NM] = torque_right_nm
     row[COL_LATENCY_S] = latency_s
+    row[COL_IMU_AGE_S] = imu_age_s
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,7 @@ from etwrv_can.frameio import FrameIO
 from etwrv_can.ids import IMU_IDS, RIDER_CMD_ID, SIM_SYNC_ID
 from firmware_py.app_config import AppConfig
 from firmware_py.imu_reader import ImuReader
+from firmware_py.loop import Trigger
 from firmware_py.odrive_client import OdriveClient, OdriveClientConfig
 from firmware_py.rider_reader import RiderReader
 from firmware_py.signals import (
@@ -56,8 +57,11 @@ class ControllerHardware:
         self.right = OdriveClient(codec, OdriveClientConfig(
             node_id=config.right_node, side="right", direction=config.right_direction,
             velocity_limit_turns_s=config.vel_limit_turns_s), self.meas, send)
+        # Kernel receive stamps as arrivals on the real-time clock only (lockstep's clock is
+        # the sample clock: a wall-clock lag means nothing there).
         self.imu = ImuReader(codec, self.meas, sample_period_s=1.0 / config.rate_hz,
-                             max_age_s=config.safety.imu_ride_through_s)  # sample-triggered
+                             max_age_s=config.safety.imu_ride_through_s,
+                             receive_stamps=config.trigger == Trigger.TIMER)
         self.rider = RiderReader(codec, self.rider_cmd)
         self._status = StatusTx(codec)
         self.rx_errors = 0  # exceptions from io.recv (counted; the loop goes on)

@@ -24,11 +24,25 @@ known modulo 16; the reader takes the largest advance that is not later than the
 freshest reading consistent with causality: right for any gap, and for a delay of up to 15
 periods, 30 ms at 500 Hz; a longer delay aliases by 16 periods, docs/safety.md). The estimate
 never runs ahead of the arrival and creeps forward by ``clock_tolerance`` (a sensor clock slower
-than ours) so it re-anchors on every on-time sample. ``sample_age_s`` = arrival − measurement
-time of the newest accepted sample: 0 for an on-time stream, the delay for a delayed one. A
-sample older than ``max_age_s`` is not used (``too_old``, a timing anomaly: the ride-through
-predicts instead); a used sample older than half a period is counted ``aged`` (the predictor
-carries it forward to now, firmware_py/predictor.py).
+than ours) so it re-anchors on every on-time sample. The arrival (``receive_stamps``, where
+``now_s`` is a real clock) is the frame's receive time stamp (python-can's
+``Message.timestamp``: the kernel's on SocketCAN and udp_multicast) on our clock when it is
+plausible (under ``ARRIVAL_LAG_PLAUSIBLE_S`` old), else the time the loop handed the frame over.
+A backlog read in one burst (after start-up or a stall) would otherwise anchor the estimate at
+the read, later than the measurement by up to the backlog's length, and the next counter jump
+could alias by 16 periods and leave every later sample looking old for the rest of the run
+(docs/safety.md, "Late samples"). A silence of a counter cycle (16 periods) or more after which
+no whole number of periods fits the arrival within half a period is a moved sensor time base (a
+sensor paused or restarted; the emulator pauses its plant and its sensor after a stall of more
+than 20 ms): the reader re-anchors on that sample (``regrid``, a timing anomaly) instead of
+taking it for 16 lost samples and a delay at once, which would leave every later sample looking
+old (measured in real time before this: ages of 17 ms for the rest of a run, every sample
+carried forward, the predictor's disturbance no longer learnt). ``sample_age_s`` = the hand-over
+− the measurement time of the newest accepted sample: about 0 for an on-time stream read
+promptly, the delay for a delayed one, plus our own lateness in reading it. A sample older than
+``max_age_s`` is not used (``too_old``, a timing anomaly: the ride-through predicts instead); a
+used sample older than half a period is counted ``aged`` (the predictor carries it forward to
+now, firmware_py/predictor.py).
 
 Plausibility: a complete sample whose pitch rate changed faster than
 ``max_pitch_accel_rad_s2`` (about 6x what ±50 N·m and gravity can do to the chassis, 31 rad/s²)
@@ -44,6 +58,8 @@ Real-time safe after construction: ``on_frame`` allocates nothing of ours.
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 
 import can
 
@@ -55,9 +71,13 @@ from firmware_py.signals import Measurements
 G_STANDARD = 9.80665
 RAD_PER_DEG = math.pi / 180.0
 REJECTIONS = ("bad_dlc", "bad_crc", "bad_status", "out_of_range")
-TIMING = ("duplicate", "late", "repeated_counter", "abandoned", "skewed", "aged", "too_old")
+TIMING = ("duplicate", "late", "repeated_counter", "abandoned", "skewed", "aged", "too_old",
+          "regrid")
 COUNTER_MODULO = 16  # MSG_CNT is 4 bits
 ASSEMBLY_SLOTS = 4  # samples assembled at once (slot = MSG_CNT mod 4)
+# A frame's receive time stamp counts as its arrival when it is this recent or less (an
+# interface without kernel time stamps, a replayed log, an in-memory queue: the read time).
+ARRIVAL_LAG_PLAUSIBLE_S = 1.0
 
 
 class ImuReader:
@@ -67,7 +87,8 @@ class ImuReader:
                  counter_window_s: float = 0.008, max_pitch_accel_rad_s2: float = 200.0,
                  pitch_rate_noise_rad_s: float = 0.2, resync_after: int = 5,
                  sample_period_s: float | None = None, max_age_s: float = math.inf,
-                 clock_tolerance: float = 2e-4) -> None:
+                 clock_tolerance: float = 2e-4, receive_stamps: bool = False,
+                 wall_clock: Callable[[], float] = time.time) -> None:
         if not (math.isfinite(max_skew_s) and max_skew_s > 0.0):
             raise ValueError(f"max_skew_s must be finite and > 0, got {max_skew_s!r}")
         if not (math.isfinite(counter_window_s) and counter_window_s > 0.0):
@@ -83,10 +104,15 @@ class ImuReader:
         self.sample_period_s = sample_period_s
         self.max_age_s = max_age_s
         self.clock_tolerance = clock_tolerance
+        # Receive time stamps as arrivals: only where ``now_s`` is a real clock (not lockstep's
+        # sample clock); ``wall_clock`` is the stamps' clock (python-can's: time.time).
+        self.receive_stamps = receive_stamps
+        self._wall_clock = wall_clock
         self.sample_age_s = 0.0  # of the newest accepted sample (see the module docstring)
         self.sample_time_s = -math.inf  # its estimated measurement time
         self.aged = 0
         self.too_old = 0
+        self.regrid = 0
         self.max_pitch_accel_rad_s2 = max_pitch_accel_rad_s2
         self.pitch_rate_noise_rad_s = pitch_rate_noise_rad_s
         self.resync_after = resync_after
@@ -135,7 +161,7 @@ class ImuReader:
     def timing_total(self) -> int:
         """Sum of the timing anomalies (counted apart, never an error)."""
         return (self.duplicate + self.late + self.repeated_counter + self.abandoned
-                + self.skewed + self.aged + self.too_old)
+                + self.skewed + self.aged + self.too_old + self.regrid)
 
     @property
     def rejected(self) -> int:
@@ -193,7 +219,13 @@ class ImuReader:
             self.out_of_range += 1
             return True
         self.frames_ok += 1
-        self._assemble(index, v.MSG_CNT, rate, acc, now_s)
+        arrival_s = now_s
+        stamp = msg.timestamp
+        if self.receive_stamps and stamp > 0.0:
+            lag = self._wall_clock() - stamp  # kernel receive time -> now (a late read)
+            if 0.0 <= lag < ARRIVAL_LAG_PLAUSIBLE_S:
+                arrival_s = now_s - lag
+        self._assemble(index, v.MSG_CNT, rate, acc, now_s, arrival_s)
         if index == 0:
             self.temperature_c = v.TEMPERATURE
         elif index == 2:
@@ -201,7 +233,7 @@ class ImuReader:
         return True
 
     def _assemble(self, index: int, cnt: int, rate_deg_s: float, acc_g: float,
-                  now_s: float) -> None:
+                  now_s: float, arrival_s: float) -> None:
         last = self.last_counter
         if last >= 0:
             ahead = (cnt - last) & 0xF
@@ -231,7 +263,7 @@ class ImuReader:
             return
         self._slot_have[slot] = 0
         rate = self._slot_rate[slot]
-        meas_s = self._measurement_time(0 if last < 0 else (cnt - last) & 0xF, now_s)
+        meas_s = self._measurement_time(0 if last < 0 else (cnt - last) & 0xF, arrival_s)
         if self.sample_seq and self._implausible_run < self.resync_after:
             # Over the larger of the measurement and arrival intervals (lenient both ways).
             elapsed = meas_s - self.sample_time_s
@@ -269,15 +301,24 @@ class ImuReader:
         self.sample_seq += 1
         self.sample_stamp_s = now_s
 
-    def _measurement_time(self, ahead: int, now_s: float) -> float:
-        """The measurement time of a sample whose MSG_CNT advanced by ``ahead`` (module
-        docstring, "Age"); the arrival time without a sensor period or a previous sample."""
+    def _measurement_time(self, ahead: int, arrival_s: float) -> float:
+        """The measurement time of a sample whose MSG_CNT advanced by ``ahead`` and whose last
+        frame arrived at ``arrival_s`` (module docstring, "Age"); the arrival time without a
+        sensor period or a previous sample."""
         period = self.sample_period_s
         prev = self.sample_time_s
         if period is None or ahead == 0 or prev == -math.inf:
-            return now_s
+            return arrival_s
         # The largest advance ≡ ahead (mod 16) not later than the arrival (+ half a period).
-        slack = (now_s - prev) / period + 0.5 - ahead
+        slack = (arrival_s - prev) / period + 0.5 - ahead
         elapsed = ahead + COUNTER_MODULO * (int(slack // COUNTER_MODULO) if slack > 0 else 0)
         meas_s = prev + elapsed * period * (1.0 + self.clock_tolerance)
-        return now_s if meas_s > now_s else meas_s
+        if meas_s > arrival_s:
+            return arrival_s
+        if elapsed >= COUNTER_MODULO and arrival_s - meas_s > 0.5 * period:
+            # A silence of a counter cycle or more that no whole number of periods fits: the
+            # sensor's time base moved (a paused or restarted sensor), not 16 lost samples
+            # and a delay at once. Re-anchor here, or every later sample would look old.
+            self.regrid += 1
+            return arrival_s
+        return meas_s

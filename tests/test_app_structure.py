@@ -50,12 +50,13 @@ def test_trace_column_indices_name_the_columns() -> None:
 def test_trace_row_filler_puts_each_value_in_its_column() -> None:
     row = np.zeros(len(TRACE_COLUMNS))
     values = dict(mono_s=1.5, cycle=7, state=2, pitch_rad=0.1, speed_m_s=0.2, yaw_rad=0.3,
-                  fault=4, torque_left_nm=5.0, torque_right_nm=-6.0, latency_s=7e-4)
+                  fault=4, torque_left_nm=5.0, torque_right_nm=-6.0, latency_s=7e-4,
+                  imu_age_s=1.2e-3)
     fill_trace_row(row, **values)  # type: ignore[arg-type]
     assert dict(zip(TRACE_COLUMNS, row.tolist(), strict=True)) == {
         "mono_s": 1.5, "cycle": 7, "state": 2, "est_pitch_rad": 0.1, "est_speed_m_s": 0.2,
         "est_yaw_rad": 0.3, "fault": 4, "torque_left_nm": 5.0, "torque_right_nm": -6.0,
-        "latency_s": 7e-4}
+        "latency_s": 7e-4, "imu_age_s": 1.2e-3}
 
 
 def test_the_hardware_side_reads_ages_and_the_update_side_writes_nothing_itself() -> None:

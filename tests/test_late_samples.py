@@ -79,6 +79,70 @@ def test_a_stall_of_the_reader_keeps_the_newest_sample_fresh() -> None:
     assert rx.sample_age_s == pytest.approx(0.0, abs=1e-9)
 
 
+def _stamped(tx: ImuTx, wall_s: float) -> list[can.Message]:
+    frames = _frames(tx, 0.0)
+    for f in frames:
+        f.timestamp = wall_s
+    return frames
+
+
+WALL0_S = 1.8e9  # the receive stamps' clock (time.time) at our monotonic 0
+
+
+@pytest.mark.parametrize("stamps", [True, False])
+def test_a_backlog_read_in_a_burst_is_timed_by_its_receive_stamps(stamps: bool) -> None:
+    """Start-up: 140 samples queued while the process got ready, read in one burst 0.28 s on,
+    the socket full so that the next 15 were dropped, then the stream on time. On the read
+    time alone the burst anchors the age at the read, the 16-sample jump after it aliases,
+    and every later sample looks 30 ms old for good (measured in real time: 2.4-8 ms for a
+    whole run); on the kernel's receive stamps the stream is on time again at once."""
+    now = [0.0]
+    rx = ImuReader(CODEC, Measurements(), sample_period_s=PERIOD_S, max_age_s=0.2,
+                   receive_stamps=stamps, wall_clock=lambda: WALL0_S + now[0])
+    tx = ImuTx(CODEC)
+    latency_s = 1e-4
+    now[0] = 0.28
+    for k in range(140):
+        for f in _stamped(tx, WALL0_S + k * PERIOD_S + latency_s):
+            rx.on_frame(f, now[0])
+    for _ in range(15):
+        tx.encode(Measurements())  # dropped by the full socket
+    for k in range(155, 400):
+        now[0] = k * PERIOD_S + latency_s
+        for f in _stamped(tx, WALL0_S + now[0]):
+            rx.on_frame(f, now[0])
+    if stamps:
+        assert rx.sample_age_s == pytest.approx(0.0, abs=1e-6)
+        assert rx.too_old == 40 and rx.aged == 100  # the backlog: older than 0.2 s, or aged
+    else:
+        assert rx.sample_age_s == pytest.approx(15 * PERIOD_S, abs=2 * latency_s)
+
+
+def test_a_moved_sensor_time_base_is_re_anchored_and_a_delay_is_not() -> None:
+    """A paused sensor (the emulator pauses plant and sensor after a stall over 20 ms): 47.6 ms
+    of silence, then the next counter on a new time base. No whole number of periods fits, so
+    the reader re-anchors (``regrid``) instead of taking 16 lost samples and a 15.6 ms delay
+    for every later sample. A delay's onset (22 ms of silence, the next counter, then every
+    sample 20 ms late) fits one period and stays a delay."""
+    rx, tx = _reader()
+    t = 0.0
+    for k in range(10):
+        t = k * PERIOD_S
+        _feed(rx, _frames(tx, 0.0), t)
+    t += 0.0496
+    for _ in range(50):
+        _feed(rx, _frames(tx, 0.0), t)
+        assert rx.sample_age_s == pytest.approx(0.0, abs=1e-9)
+        t += PERIOD_S
+    assert rx.regrid == 1 and rx.aged == 0 and rx.timing()["regrid"] == 1
+    t += 0.020
+    for _ in range(30):
+        _feed(rx, _frames(tx, 0.0), t)
+        t += PERIOD_S
+    assert rx.sample_age_s == pytest.approx(0.020, abs=5e-5)  # less the 200 ppm creep
+    assert rx.regrid == 1 and rx.aged == 30
+
+
 def test_a_sample_older_than_the_bound_is_not_used() -> None:
     rx, tx = _reader(max_age_s=0.015)  # 7.5 periods
     _feed(rx, _frames(tx, 0.0), 0.0)
