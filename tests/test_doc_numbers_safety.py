@@ -442,6 +442,42 @@ def test_safety_realtime_under_hog_ranges_are_the_data_files() -> None:
     printed(l_hi, max(load), tol=0.051)
 
 
+def test_safety_realtime_repeat_figures_are_the_data_file() -> None:
+    """The "Late samples" paragraph's before/after figures of tools/realtime-repeat."""
+    text = page("docs/safety.md")
+    name = grab(text, r"\[data/(realtime-repeat-gap-imu-200ms-[\d-]+\.txt)\]")[0]
+    before, after = (ROOT / "docs/data" / name).read_text(encoding="utf-8").split("# after:")
+    pattern = (r"run \d+: exit 0, attempts \d, pass True, observed \w+, max\|pitch\| after "
+               r"onset ([\d.]+) deg, speed RMS error ([\d.]+) m/s, saturated (\w+), .*?aged "
+               r"(\d+), IMU age median before onset ([\d.]+) ms")
+    b = [(float(p), float(v), sat == "True", int(a), float(age))
+         for p, v, sat, a, age in re.findall(pattern, before)]
+    a_ = [(float(p), float(v), sat == "True", int(a), float(age))
+          for p, v, sat, a, age in re.findall(pattern, after)]
+    nb, tb = grab(text, r"Before, (\d+) of (\d+) runs kept an apparent age", 2)
+    bad = [r for r in b if r[2]]
+    good = [r for r in b if not r[2]]
+    assert (int(nb), int(tb)) == (len(bad), len(b)) == (2, 25)
+    lo, hi = grab(text, r"an apparent age of ([\d.]+)-([\d.]+) ms for the whole run", 2)
+    printed(lo, min(r[4] for r in bad))
+    printed(hi, max(r[4] for r in bad))
+    assert all(r[3] > 2000 for r in bad)
+    a_lo, a_hi = grab(text, r"`aged` over 2000 against\s+(\d+)-(\d+) in the others", 2)
+    assert (int(a_lo), int(a_hi)) == (min(r[3] for r in good), max(r[3] for r in good))
+    p1, p2, p3 = grab(text, r"the vehicle to ([\d.]+)° and ([\d.]+)° with the\s+torque "
+                            r"saturated \(([\d.]+)° at most in the \d+ others\)", 3)
+    printed(p1, min(r[0] for r in bad))
+    printed(p2, max(r[0] for r in bad))
+    printed(p3, max(r[0] for r in good))
+    n_ok, n_all, p_max, v_max = grab(
+        text, r"After, (\d+) of (\d+) runs stayed within ([\d.]+)°,\s+none saturated, speed "
+              r"RMS error at most ([\d.]+) m/s", 4)
+    assert int(n_ok) == int(n_all) == len(a_) == 30 and not any(r[2] for r in a_)
+    printed(p_max, max(r[0] for r in a_))
+    printed(v_max, max(r[1] for r in a_), tol=0.0006)
+    printed(grab(text, r"One of the 30 still read ([\d.]+) ms old")[0], max(r[4] for r in a_))
+
+
 def test_safety_ride_through_table_names_its_command() -> None:
     """The measured table's caption names the command that prints its figures and its run."""
     text = page("docs/safety.md")
