@@ -48,6 +48,23 @@ class AgreementCounters:
         self._have = False
         self._run = 0
 
+    def _judge(self, bad_left: bool, bad_right: bool) -> int:
+        """Count a disagreement by its source (both wheels against the IMU: the IMU) and
+        lengthen the run that ends in a resync; the DROP_* bits, 0 when both agree."""
+        if bad_left and bad_right:
+            self.imu += 1
+            drop = DROP_IMU
+        elif bad_left:
+            self.left += 1
+            drop = DROP_LEFT
+        elif bad_right:
+            self.right += 1
+            drop = DROP_RIGHT
+        else:
+            return 0
+        self._run += 1
+        return drop
+
     @property
     def total(self) -> int:
         """Disagreements of every source."""
@@ -95,7 +112,6 @@ class AgreementCheck(AgreementCounters):
         wr = m.right_rel_rate_rad_s
         wp = m.gyro_y_rad_s
         r = m.gyro_x_rad_s * math.sin(pitch_rad) - m.gyro_z_rad_s * math.cos(pitch_rad)
-        drop = 0
         if self._have and self._run < self.resync_after:
             bound = self.max_rate_change_rad_s2 * (now_s - self._t_s) + self.noise_rad_s
             dwp = wp - self._wp
@@ -107,18 +123,9 @@ class AgreementCheck(AgreementCounters):
             worst = (abs(res_l) if abs(res_l) > abs(res_r) else abs(res_r)) / bound
             if worst > self.max_ratio and not (bad_l or bad_r):
                 self.max_ratio = worst
-            if bad_l and bad_r:
-                self.imu += 1
-                drop = DROP_IMU
-            elif bad_l:
-                self.left += 1
-                drop = DROP_LEFT
-            elif bad_r:
-                self.right += 1
-                drop = DROP_RIGHT
-        if drop:
-            self._run += 1
-            return drop
+            drop = self._judge(bad_l, bad_r)
+            if drop:
+                return drop
         self._run = 0
         self._have = True
         self._t_s = now_s

@@ -135,6 +135,16 @@ def measure(job: tuple[str, str, str, int]) -> dict[str, float]:
             "pull_lf_mrad": float(np.std(blocks) * 1e3)}
 
 
+def _recorded(sub: str, seeds: list[int], jobs: int, rows: list) -> dict[str, object]:
+    """A recording with what made it: the command, the commit, the date (UTC)."""
+    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+                            capture_output=True, text=True).stdout.strip()
+    return {"command": f"python tools/speed_ratio_study.py {sub} --seeds "
+                       f"{seeds[0]}-{seeds[-1]} --jobs {jobs}",
+            "commit": commit, "date": datetime.datetime.now(datetime.UTC)
+            .strftime("%Y-%m-%dT%H%MZ"), "seeds": seeds, "rows": rows}
+
+
 def _autocorr(x: np.ndarray, lags: int) -> list[float]:
     x = x - x.mean()
     return [float(np.dot(x[:-k], x[k:]) / np.dot(x, x)) for k in range(1, lags + 1)]
@@ -191,12 +201,7 @@ def record_residual(seeds: list[int], jobs: int) -> dict[str, object]:
             row[key] = values.mean(axis=0).tolist() if values.ndim > 1 else float(values.mean())
         row["residual_std_mrad_by_seed"] = [r["residual_std_mrad"] for r in mine]
         rows.append(row)
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
-                            capture_output=True, text=True).stdout.strip()
-    return {"command": "python tools/speed_ratio_study.py residual --seeds "
-                       f"{seeds[0]}-{seeds[-1]} --jobs {jobs}",
-            "commit": commit, "date": datetime.datetime.now(datetime.UTC)
-            .strftime("%Y-%m-%dT%H%MZ"), "seeds": seeds, "rows": rows}
+    return _recorded("residual", seeds, jobs, rows)
 
 
 def render_residual(data: dict) -> str:
@@ -243,12 +248,7 @@ def record(seeds: list[int], jobs: int) -> dict[str, object]:
                                                  for r in by_case[label]])),
             "pull_lf_mrad": float(np.mean([r["pull_lf_mrad"] for r in by_case[label]])),
         })
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
-                            capture_output=True, text=True).stdout.strip()
-    return {"command": "python tools/speed_ratio_study.py record --seeds "
-                       f"{seeds[0]}-{seeds[-1]} --jobs {jobs}",
-            "commit": commit, "date": datetime.datetime.now(datetime.UTC)
-            .strftime("%Y-%m-%dT%H%MZ"), "seeds": seeds, "rows": rows}
+    return _recorded("record", seeds, jobs, rows)
 
 
 def render(data: dict) -> str:

@@ -20,7 +20,7 @@ check. Real-time safe after construction: ``check`` allocates nothing of ours.
 
 from __future__ import annotations
 
-from firmware_py.agreement import DROP_IMU, DROP_LEFT, DROP_RIGHT, AgreementCounters
+from firmware_py.agreement import AgreementCounters
 from firmware_py.fixed.qmath import (
     FRAC16,
     FRAC24,
@@ -87,7 +87,6 @@ class FixedAgreementCheck(AgreementCounters):
         if not (imu_new and left_new and right_new):
             return 0
         r = sub(mul24(gyro_x, sin24(pitch)), mul24(gyro_z, cos24(pitch)))
-        drop = 0
         if self._have and self._run < self.resync_after:
             bound = add(mul16(self._elapsed, self.slope), self.noise)
             dwp = sub(gyro_y, self._wp)
@@ -102,18 +101,9 @@ class FixedAgreementCheck(AgreementCounters):
                 worst = abs_l if abs_l > abs_r else abs_r
                 if worst > mul24(bound, self.max_ratio_q):
                     self.max_ratio_q = div(worst, bound, FRAC24)
-            if bad_l and bad_r:
-                self.imu += 1
-                drop = DROP_IMU
-            elif bad_l:
-                self.left += 1
-                drop = DROP_LEFT
-            elif bad_r:
-                self.right += 1
-                drop = DROP_RIGHT
-        if drop:
-            self._run += 1
-            return drop
+            drop = self._judge(bad_l, bad_r)
+            if drop:
+                return drop
         self._run = 0
         self._have = True
         self._elapsed = 0
