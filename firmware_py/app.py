@@ -16,8 +16,9 @@ its age, the drives' watchdogs), ``update`` (here: safety, predictor, control st
    one that did, end with CTRL_STATUS (CYCLE_CNT = the cycle): the lockstep emulator's
    acknowledgement that its sample has been used (frames after it belong to the next sample).
 
-Triggers: ``timer`` starts a cycle when the complete sample (IMU and both encoders) arrives, the
-timer being the deadline (no sample by then: a predicted cycle); ``sync`` (lockstep) runs one
+Triggers: ``timer`` starts a cycle when the IMU's sample is complete (TX1-TX3 of one MSG_CNT;
+the encoders' newest estimates are used as they are), the timer being the deadline (no sample
+by then: a predicted cycle); ``sync`` (lockstep) runs one
 cycle per SIM_SYNC marker, whatever frames of that sample arrived (before the first marker:
 per complete sample), and a missing marker for ``sync_timeout_s`` of wall time means the
 emulator is gone (SAFE).
@@ -152,8 +153,8 @@ class ControllerApp:
 
     def sample_ready(self) -> bool:
         """Time for a cycle: with the sync trigger once SIM_SYNC is heard, a marker not yet
-        used (whatever frames of that sample arrived); otherwise a complete sensor sample (IMU
-        and both encoders) newer than the last cycle's."""
+        used (whatever frames of that sample arrived); otherwise a complete IMU sample newer
+        than the last cycle's (the encoders do not hold the cycle back)."""
         if self.sync_markers:
             return self.sync_markers != self._sync_used
         return self.hw.sample_complete()

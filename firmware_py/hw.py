@@ -120,12 +120,11 @@ class ControllerHardware:
         return False
 
     def sample_complete(self) -> bool:
-        """A complete sensor sample (IMU and both encoders) newer than the last read's."""
-        return (
-            self.imu.sample_seq != self._imu_seen
-            and self.left.encoder_seq != self._enc_seen_l
-            and self.right.encoder_seq != self._enc_seen_r
-        )
+        """A complete IMU sample newer than the last read's: the sensor is the clock. The
+        encoders are taken as they are, their newest estimates (a drive's estimate is sent
+        on the drive's own clock; a missing one is the predictor's business, not a reason
+        to hold the cycle back and age the IMU sample that is there)."""
+        return self.imu.sample_seq != self._imu_seen
 
     def implausible_total(self) -> int:
         """Measurements dropped by a plausibility check, all sources."""

@@ -36,7 +36,7 @@ DT = 0.002
 class Rig:
     """A ControllerApp wired to two emulated axes and an IMU/rider sender, cycle by cycle."""
 
-    def __init__(self, trigger: str = "timer") -> None:
+    def __init__(self, trigger: str = "timer", markers: bool = False) -> None:
         self.to_ctrl: list[can.Message] = []
         self.from_ctrl: list[can.Message] = []
         rig = self
@@ -57,6 +57,10 @@ class Rig:
         ]
         self.imu_tx = ImuTx(codec)
         self.rider_tx = RiderTx(codec)
+        # Lockstep: the emulator's end-of-sample marker after each sample (``marker_on``).
+        self.markers = markers
+        self.marker_on = True
+        self._sync = codec.frame("SIM_SYNC")
         self.imu = ImuModel()
         self.imu.accel_z_m_s2 = 9.80665
         self.k = 0
@@ -78,6 +82,9 @@ class Rig:
             self.to_ctrl.extend(self.imu_tx.encode(self.imu))
         if self.rider_on and k % 10 == 0:
             self.to_ctrl.append(self.rider_tx.encode(0.0, 0.0, True))
+        if self.markers and self.marker_on:
+            self._sync.values.SAMPLE_CNT = k
+            self.to_ctrl.append(self._sync.encode())
         for msg in self.to_ctrl:
             self.app.on_frame(msg, t)
         self.from_ctrl.clear()
@@ -117,6 +124,36 @@ def status_values(sent: list[tuple[int, bytes]]) -> Any:
 
 def torque_ids() -> set[int]:
     return {n << 5 | Cmd.SET_INPUT_TORQUE for n in (0, 1)}
+
+
+def test_the_imu_sample_starts_the_cycle_whatever_the_encoders_do() -> None:
+    """The sensor is the clock: a complete IMU sample starts the timer trigger's cycle even
+    when the encoders' estimates did not come (a drive gone, a late estimate). Waiting for
+    them held every cycle to its deadline when the encoders were lost for good (real time:
+    `aged` 4541 of 4528 cycles, p50 sensor-to-torque 1.14 ms, and beside a CPU hog the
+    speed swung +-1 m/s); the encoders' newest estimates are used as they are."""
+    rig = running_rig()
+    app = rig.app
+    t = rig.k * DT
+    for axis in rig.axes:  # encoders alone: no cycle yet
+        axis.publish_estimates()
+    for msg in rig.to_ctrl:
+        app.on_frame(msg, t)
+    rig.to_ctrl.clear()
+    assert not app.sample_ready()
+    frames = rig.imu_tx.encode(rig.imu)
+    for msg in frames[:-1]:  # an IMU sample still incomplete: no cycle
+        app.on_frame(msg, t)
+    assert not app.sample_ready()
+    app.on_frame(frames[-1], t)
+    assert app.sample_ready()
+    rig.enc_on = False  # the encoders gone: every cycle is still the IMU's
+    for _ in range(5):
+        rig.cycle()
+        frames = rig.imu_tx.encode(rig.imu)
+        for msg in frames:
+            app.on_frame(msg, rig.k * DT)
+        assert app.sample_ready()
 
 
 def test_imu_gap_is_ridden_through_then_degraded_never_torque_off() -> None:

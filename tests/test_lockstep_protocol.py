@@ -73,14 +73,14 @@ def test_sync_cycles_end_with_an_acknowledgement_until_the_law_has_run_once() ->
 
 
 def test_a_lost_cycles_partial_sample_is_not_the_last_sample() -> None:
-    """The SocketCAN tier once killed the emulator between a sample's IMU frames and the rest:
-    the sync-lost cycle read a new IMU frame and latched SAFE, and the stats said 0 cycles from
-    the last sample to the latch. A partial sample of a lost cycle is not used (every age is
-    infinite), so the last sample is the cycle before."""
-    rig = Rig(trigger="sync")
+    """The SocketCAN tier once killed the emulator between a sample's IMU frames and its
+    SIM_SYNC: the sync-lost cycle read a new IMU sample and latched SAFE, and the stats said 0
+    cycles from the last sample to the latch. A partial sample of a lost cycle is not used
+    (every age is infinite), so the last sample is the cycle before."""
+    rig = Rig(trigger="sync", markers=True)
     rig.run(200)
     assert rig.app.safety.state == LifeState.RUNNING
-    rig.enc_on = False  # IMU frames still arrive; the sample never completes
+    rig.marker_on = False  # the sample's frames arrive, its marker never does
     rig.cycle()
     stats = app_stats(rig.app)
     assert rig.app.safety.latched and rig.app.hw.imu_new
