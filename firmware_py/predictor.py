@@ -29,7 +29,9 @@ are present::
   torques applied since (a ring of the last ``history_cycles`` pitch estimates and torques):
   gyro_y += Σ dt·(A43·θ̂_k + B4·C_θ,k + d_ω) over the n cycles of its age, and the specific
   force is rotated by the pitch change over them, so the step sees a present sample
-  (docs/safety.md, "Late samples"). The disturbance is not learnt from a carried sample.
+  (docs/safety.md, "Late samples"). The disturbance is learnt from a carried sample only
+  when the previous one was carried over as many cycles (a constant delay: the residual is the
+  sample's own one-step residual, late).
 
 Before any of this, the wheels and the IMU are checked against each other
 (firmware_py/agreement.py): a measurement that disagrees is treated as missing this cycle.
@@ -156,6 +158,8 @@ class SamplePredictor:
         self.last_real = False  # the previous cycle had both sensors
         self.carried = False  # this cycle's IMU sample was late and carried forward
         self.carried_samples = 0
+        self.carried_cycles = 0  # this cycle's sample: carried over so many cycles
+        self._last_carried_cycles = 0  # the last cycle's
         self._hist_n = 0
         self._clock_s = 0.0  # sum of the cycles' dt (the agreement check's time)
         self._imu_used = False  # this cycle's measurements after the agreement check
@@ -192,6 +196,7 @@ class SamplePredictor:
         self._imu_used = imu_new
         self._enc_used = left_new and right_new
         self.carried = False
+        self.carried_cycles = 0
         if imu_new and imu_sample_age_s >= 0.5 * self.period_s:
             self._carry_forward(m, imu_sample_age_s)
         th = self.pitch_rad
@@ -287,6 +292,7 @@ class SamplePredictor:
         m.accel_z_m_s2 = az * c + ax * s
         self.carried = True
         self.carried_samples += 1
+        self.carried_cycles = n
 
     def _synth_imu(self, m: Measurements, pitch: float, rate: float, acc_v: float,
                    acc_w: float, enc_new: bool) -> None:
@@ -325,20 +331,18 @@ class SamplePredictor:
         self._hist_i = 0 if i == size else i
         if self._hist_n < size:
             self._hist_n += 1
-        if imu_real and self.carried:
-            # The carried sample stands for now, but its model error must not be learnt.
-            self.last_real = False
-            self.torque_nm = torque_nm
-            self._est_pitch = pitch_rad
-            self.pitch_rad = pitch_rad
-            self.pitch_rate_rad_s = pitch_rate_rad_s
-            self.speed_m_s = speed_m_s if enc_real else self._pred_speed
-            return
-        if imu_real and enc_real and self.last_real:
+        # A carried sample stands for now. Carried over as many cycles as the last one, its
+        # residual against the one-step prediction is the measured sample's own one-step
+        # residual, n cycles late (the carry adds the same model terms the prediction does):
+        # learnt like an on-time one, so that a constant transport delay does not freeze the
+        # disturbance. A carry length that changed would add or drop a model step: not learnt.
+        same_carry = self.carried_cycles == self._last_carried_cycles
+        if imu_real and enc_real and self.last_real and same_carry:
             beta = dt_s / (self.disturbance_time_constant_s + dt_s)
             self.dist_pitch_rad_s2 += beta * ((pitch_rate_rad_s - self._pred_rate) / dt_s)
             self.dist_speed_m_s2 += beta * ((speed_m_s - self._pred_speed) / dt_s)
         self.last_real = imu_real and enc_real
+        self._last_carried_cycles = self.carried_cycles
         self.torque_nm = torque_nm
         self._est_pitch = pitch_rad
         if imu_real:

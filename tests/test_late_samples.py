@@ -197,3 +197,28 @@ def test_a_delayed_imu_stream_is_ridden_through(delay_ms: int, baseline: RunResu
     assert _window_max_pitch_deg(run) <= _window_max_pitch_deg(baseline) + 1.0
     assert np.all(np.isfinite(run.torque_nm)) and np.max(np.abs(run.torque_nm)) <= 50.0
     assert abs(run.speed_m_s[-1] - baseline.speed_m_s[-1]) < 0.1
+
+
+@pytest.mark.parametrize("backend", ["float", "fixed"])
+def test_a_constant_delay_still_teaches_the_predictor_its_disturbance(backend: str) -> None:
+    """A constant transport delay (a USB-CAN adapter, a gateway) makes every sample late, so
+    every one is carried forward. Learning only from on-time samples froze the disturbance at
+    its value at the delay's onset for the rest of the run (0.127 against 0.338 m/s² learnt
+    without the delay); carried as far as the sample before it, a sample's residual is its
+    own one-step residual, late, and is learnt."""
+    seen: dict[str, float] = {}
+
+    def observe(emu, ctrl) -> None:  # type: ignore[no-untyped-def]
+        p = ctrl.predictor
+        seen["dv"], seen["dw"] = float(p.dist_speed_m_s2), float(p.dist_pitch_rad_s2)
+        if abs(emu.sim.t_s - 0.5) < 1e-3:
+            seen["dv_onset"] = seen["dv"]
+
+    on_time = run_lockstep(duration_s=3.0, backend=backend, on_cycle=observe)
+    learnt = dict(seen)
+    late = run_lockstep(faults=("delay:target=imu,start_s=0.5,duration_s=10,magnitude=4",),
+                        duration_s=3.0, backend=backend, on_cycle=observe)
+    assert late.ctrl.predictor.carried_samples >= 1200  # every sample from the onset on
+    assert on_time.ctrl.predictor.carried_samples == 0
+    assert abs(learnt["dv"] - learnt["dv_onset"]) > 0.1  # there is something to learn
+    assert abs(seen["dv"] - learnt["dv"]) < 0.02 and abs(seen["dw"] - learnt["dw"]) < 0.02

@@ -129,13 +129,21 @@ def test_imu_lost_then_the_rider_disables_at_standstill_is_idle() -> None:
     _stopped_upright(run, 7.0, safe)
 
 
-def test_encoders_lost_for_good_riding_stops_and_holds_within_the_creep_bound() -> None:
+@pytest.mark.parametrize("imu_delay_ms", [0, 4])
+def test_encoders_lost_for_good_riding_stops_and_holds_within_the_creep_bound(
+        imu_delay_ms: int) -> None:
     # fig3 at 0.8 m/s, encoders gone for good at 3 s: DEGRADED on IMU + torque + model. The
     # speed is then predicted; the friction the model learnt at 0.8 m/s makes it creep at
     # f_v·v/m11 = 1.5·0.8/171.5 = 0.007 m/s² (docs/safety.md), so the true speed while held is
     # bounded by the standstill threshold plus that creep over the ramp and the hold:
     # 0.05 + 0.007·(0.8 + 1.6 + 5) ≈ 0.10 m/s. The hold is cut to 5.1 s at 0.8 m/s, then SAFE.
-    run = run_lockstep(faults=("gap:target=encoders,start_s=3.0",), duration_s=13.0)
+    # The same with every IMU sample 4 ms late from the start (a constant transport delay):
+    # the disturbance learnt from carried samples (before, it was never learnt and the true
+    # speed reached 0.51 m/s while held).
+    faults: tuple[str, ...] = ("gap:target=encoders,start_s=3.0",)
+    if imu_delay_ms:
+        faults += (f"delay:target=imu,start_s=0.5,duration_s=20,magnitude={imu_delay_ms}",)
+    run = run_lockstep(faults=faults, duration_s=13.0)
     assert run.speed_m_s[np.searchsorted(run.t_s, 3.0)] > 0.7  # it was riding
     degraded = run.t_s[np.argmax(run.state == LifeState.DEGRADED)]
     assert 3.19 <= degraded <= 3.21

@@ -192,6 +192,8 @@ class FixedSamplePredictor:
         self.last_real = False
         self.carried = False
         self.carried_samples = 0
+        self.carried_cycles = 0  # this cycle's sample: carried over so many cycles
+        self._last_carried_cycles = 0  # the last cycle's
         self._hist_n = 0
         self._imu_used = False
         self._enc_used = False
@@ -227,6 +229,7 @@ class FixedSamplePredictor:
         self._imu_used = imu_new
         self._enc_used = left_new and right_new
         self.carried = False
+        self.carried_cycles = 0
         if imu_new:
             age = _q(imu_sample_age_s, _SCALE24)
             if age + age >= self.q_period:
@@ -324,6 +327,7 @@ class FixedSamplePredictor:
         m.accel_z_m_s2 = self._az * _INV24
         self.carried = True
         self.carried_samples += 1
+        self.carried_cycles = n
 
     def _synth_imu(self, m: Measurements, pitch: int, rate: int, acc_v: int, acc_w: int,
                    enc_new: bool, wl: int, wr: int) -> None:
@@ -364,16 +368,9 @@ class FixedSamplePredictor:
         self._hist_i = 0 if i == size else i
         if self._hist_n < size:
             self._hist_n += 1
-        if imu_real and self.carried:
-            # The carried sample stands for now, but its model error must not be learnt.
-            self.last_real = False
-            self.torque = u
-            self._est_pitch = th
-            self.pitch = th
-            self.pitch_rate = _q(pitch_rate_rad_s, _SCALE24)
-            self.speed = _q(speed_m_s, _SCALE24) if enc_real else self._pred_speed
-            return
-        if imu_real and enc_real and self.last_real:
+        # A carried sample is learnt when the last one was carried as far (SamplePredictor).
+        same_carry = self.carried_cycles == self._last_carried_cycles
+        if imu_real and enc_real and self.last_real and same_carry:
             # β·(Δ/dt) = Δ/(τ_d + dt): one division.
             den = add(self.q_tau_d, _q(dt_s, _SCALE24))
             rate = _q(pitch_rate_rad_s, _SCALE24)
@@ -382,6 +379,7 @@ class FixedSamplePredictor:
             self.dist_speed = add(self.dist_speed, div(sub(speed, self._pred_speed), den,
                                                        FRAC24))
         self.last_real = imu_real and enc_real
+        self._last_carried_cycles = self.carried_cycles
         self.torque = u
         self._est_pitch = th
         if imu_real:
