@@ -26,8 +26,10 @@ periods, 30 ms at 500 Hz; a longer delay aliases by 16 periods, docs/safety.md).
 never runs ahead of the arrival and creeps forward by ``clock_tolerance`` (a sensor clock slower
 than ours) so it re-anchors on every on-time sample. The arrival (``receive_stamps``, where
 ``now_s`` is a real clock) is the frame's receive time stamp (python-can's
-``Message.timestamp``: the kernel's on SocketCAN and udp_multicast) on our clock when it is
-plausible (under ``ARRIVAL_LAG_PLAUSIBLE_S`` old), else the time the loop handed the frame over.
+``Message.timestamp``: the kernel's on SocketCAN and udp_multicast) on our clock (the two
+clocks read back to back, so that a preemption after the hand-over does not date the frame
+early) when it is plausible (under ``ARRIVAL_LAG_PLAUSIBLE_S`` old), else the time the loop
+handed the frame over.
 A backlog read in one burst (after start-up or a stall) would otherwise anchor the estimate at
 the read, later than the measurement by up to the backlog's length, and the next counter jump
 could alias by 16 periods and leave every later sample looking old for the rest of the run
@@ -88,7 +90,8 @@ class ImuReader:
                  pitch_rate_noise_rad_s: float = 0.2, resync_after: int = 5,
                  sample_period_s: float | None = None, max_age_s: float = math.inf,
                  clock_tolerance: float = 2e-4, receive_stamps: bool = False,
-                 wall_clock: Callable[[], float] = time.time) -> None:
+                 wall_clock: Callable[[], float] = time.time,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         if not (math.isfinite(max_skew_s) and max_skew_s > 0.0):
             raise ValueError(f"max_skew_s must be finite and > 0, got {max_skew_s!r}")
         if not (math.isfinite(counter_window_s) and counter_window_s > 0.0):
@@ -105,9 +108,11 @@ class ImuReader:
         self.max_age_s = max_age_s
         self.clock_tolerance = clock_tolerance
         # Receive time stamps as arrivals: only where ``now_s`` is a real clock (not lockstep's
-        # sample clock); ``wall_clock`` is the stamps' clock (python-can's: time.time).
+        # sample clock); ``wall_clock`` is the stamps' clock (python-can's: time.time), ``clock``
+        # the one ``now_s`` is read from (the loop's: time.monotonic).
         self.receive_stamps = receive_stamps
         self._wall_clock = wall_clock
+        self._clock = clock
         self.sample_age_s = 0.0  # of the newest accepted sample (see the module docstring)
         self.sample_time_s = -math.inf  # its estimated measurement time
         self.aged = 0
@@ -222,9 +227,16 @@ class ImuReader:
         arrival_s = now_s
         stamp = msg.timestamp
         if self.receive_stamps and stamp > 0.0:
-            lag = self._wall_clock() - stamp  # kernel receive time -> now (a late read)
-            if 0.0 <= lag < ARRIVAL_LAG_PLAUSIBLE_S:
-                arrival_s = now_s - lag
+            # The stamp on our clock, both clocks read here back to back: ``now_s`` was read
+            # before this call, and a process preempted in between (a loaded host: 4-7 ms)
+            # would otherwise date the frame that much too early, and the age estimate,
+            # which never runs ahead of an arrival, would stay that much too old for seconds.
+            mono = self._clock()
+            wall = self._wall_clock()
+            if self._clock() - mono < 1e-4:  # not preempted between the two reads
+                lag = now_s - (stamp - (wall - mono))  # kernel receive time -> the hand-over
+                if 0.0 <= lag < ARRIVAL_LAG_PLAUSIBLE_S:
+                    arrival_s = now_s - lag
         self._assemble(index, v.MSG_CNT, rate, acc, now_s, arrival_s)
         if index == 0:
             self.temperature_c = v.TEMPERATURE

@@ -98,7 +98,8 @@ def test_a_backlog_read_in_a_burst_is_timed_by_its_receive_stamps(stamps: bool) 
     whole run); on the kernel's receive stamps the stream is on time again at once."""
     now = [0.0]
     rx = ImuReader(CODEC, Measurements(), sample_period_s=PERIOD_S, max_age_s=0.2,
-                   receive_stamps=stamps, wall_clock=lambda: WALL0_S + now[0])
+                   receive_stamps=stamps, wall_clock=lambda: WALL0_S + now[0],
+                   clock=lambda: now[0])
     tx = ImuTx(CODEC)
     latency_s = 1e-4
     now[0] = 0.28
@@ -116,6 +117,33 @@ def test_a_backlog_read_in_a_burst_is_timed_by_its_receive_stamps(stamps: bool) 
         assert rx.too_old == 40 and rx.aged == 100  # the backlog: older than 0.2 s, or aged
     else:
         assert rx.sample_age_s == pytest.approx(15 * PERIOD_S, abs=2 * latency_s)
+
+
+def test_a_preemption_after_the_hand_over_does_not_date_a_frame_early() -> None:
+    """The loop reads its clock when recv returns and hands the frame over; a process
+    preempted before the reader looks at the stamp (beside a CPU hog: 4-7 ms) read the wall
+    clock that much later, dated the sample that much too early, and, since the age estimate
+    never runs ahead of an arrival, every later on-time sample looked 4.4 ms old for the rest
+    of the run (real time, 4 of 10 runs beside a hog: all carried forward). The stamp is put
+    on our clock with both clocks read back to back."""
+    clock = [0.0]  # the true time: our monotonic clock; the wall clock is WALL0_S ahead
+    rx = ImuReader(CODEC, Measurements(), sample_period_s=PERIOD_S, max_age_s=0.2,
+                   receive_stamps=True, wall_clock=lambda: WALL0_S + clock[0],
+                   clock=lambda: clock[0])
+    tx = ImuTx(CODEC)
+    latency_s = 1e-4
+    for k in range(200):
+        sent_s = k * PERIOD_S
+        handed_over_s = sent_s + latency_s
+        frames = _stamped(tx, WALL0_S + sent_s)
+        for i, f in enumerate(frames):
+            clock[0] = handed_over_s
+            if k == 100 and i == len(frames) - 1:
+                clock[0] += 0.0044  # preempted between the hand-over and the reader
+            rx.on_frame(f, handed_over_s)
+        if k > 100:
+            assert rx.sample_age_s == pytest.approx(latency_s, abs=1e-6), k
+    assert rx.aged == 0
 
 
 def test_a_moved_sensor_time_base_is_re_anchored_and_a_delay_is_not() -> None:
