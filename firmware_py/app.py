@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import logging
 import math
+import sys
 import time
 from typing import Any
 
@@ -43,7 +44,7 @@ from etwrv_can.ids import LifeState
 from firmware_py.app_config import TRACE_COLUMNS, AppConfig, fill_trace_row
 from firmware_py.app_stats import app_stats
 from firmware_py.fixed.select import make_control_step, make_predictor
-from firmware_py.flush import Flusher
+from firmware_py.flush import GIL_SWITCH_INTERVAL_S, Flusher
 from firmware_py.hw import ControllerHardware
 from firmware_py.loop import TRIGGER_SYNC, TRIGGER_TIMER, FixedStepLoop
 from firmware_py.safety import SafetyMonitor, saturate_torque_nm
@@ -347,9 +348,11 @@ class ControllerApp:
         self._start_mono_s = time.monotonic()
         cfg = self.config
         flusher = None
+        switch_interval_s = sys.getswitchinterval()
         if cfg.stats_path is not None or cfg.trace_path is not None:
             flusher = Flusher(self, cfg.stats_path, cfg.trace_path, cfg.flush_interval_s)
             flusher.start()
+            sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)  # the cycle waits that long at most
         try:
             self.loop.run()
         except Exception:
@@ -362,6 +365,7 @@ class ControllerApp:
                 now = self._now(time.monotonic())
                 self.safety.request_stop(self.loop.stats.cycles)
                 self._enter_safe(now, time.monotonic(), self.loop.stats.cycles)
+            sys.setswitchinterval(switch_interval_s)
             if flusher is not None:
                 flusher.stop()
         return 0 if self.safety.cause == 0 else 3

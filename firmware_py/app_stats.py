@@ -10,6 +10,10 @@ import numpy as np
 from etwrv_can.ids import LifeState
 from firmware_py.app_config import COL_LATENCY_S
 
+# The first np.percentile imports numpy.ma: here, at import, not in the flush thread while the
+# real-time loop runs (firmware_py/flush.py, "warm-up").
+np.percentile(np.zeros(2), 50.0)
+
 if TYPE_CHECKING:
     from firmware_py.app import ControllerApp
 

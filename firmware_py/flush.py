@@ -11,6 +11,7 @@ on; it never touches the bus.
 
 from __future__ import annotations
 
+import io
 import json
 import logging
 import os
@@ -24,6 +25,8 @@ if TYPE_CHECKING:
     from firmware_py.app import ControllerApp
 
 LOG = logging.getLogger(__name__)
+# While the flush thread runs: how long it may hold the GIL before the cycle gets it.
+GIL_SWITCH_INTERVAL_S = 0.0005
 
 
 class Flusher:
@@ -43,11 +46,22 @@ class Flusher:
         self._lock = threading.Lock()
 
     def start(self) -> None:
-        """Write the trace header, then flush every interval in a daemon thread."""
-        if self.trace_path is not None:
-            from firmware_py.app_config import TRACE_COLUMNS
+        """Write the trace header and flush once (the warm-up), then flush every interval in a
+        daemon thread.
 
+        The warm-up runs every path of a flush before the real-time loop does: the first
+        flush imported modules (numpy.ma for the percentiles) and compiled patterns, 10-45 ms
+        with the GIL held, and every real-time run's longest cycle gap before a fault was
+        there, 1 s in (9-26 ms on an idle host). In the loop the thread then holds the GIL
+        for at most ``GIL_SWITCH_INTERVAL_S`` at a time (the interpreter's switch interval,
+        set by ControllerApp.run while the thread runs), not CPython's default 5 ms."""
+        from firmware_py.app_config import TRACE_COLUMNS
+
+        if self.trace_path is not None:
             self.trace_path.write_text(",".join(TRACE_COLUMNS) + "\n", encoding="utf-8")
+        np.savetxt(io.StringIO(), np.zeros((1, len(TRACE_COLUMNS))), delimiter=",",
+                   fmt="%.17g")
+        self.flush()
         self._thread = threading.Thread(target=self._run, name="etwrv-flush", daemon=True)
         self._thread.start()
 

@@ -329,3 +329,57 @@ def test_stats_and_trace_are_flushed_while_running(tmp_path: Path) -> None:
     flusher.stop()
     assert len(trace_path.read_text().splitlines()) == 1 + 350
     assert flusher.flushes >= 2
+
+
+WARM_FLUSH_PROBE = """
+import sys, tempfile
+from pathlib import Path
+sys.path.insert(0, {tests!r})
+from test_controller_app import Rig
+from firmware_py.flush import Flusher
+rig = Rig()
+d = Path(tempfile.mkdtemp())
+flusher = Flusher(rig.app, d / "stats.json", d / "trace.csv", 1.0)
+flusher.start()
+flusher._stop.set()  # no periodic flush: this probe calls it
+rig.run(300)
+before = set(sys.modules)
+flusher.flush()
+print(",".join(sorted(set(sys.modules) - before)))
+"""
+
+
+def test_the_first_flush_in_the_loop_imports_nothing() -> None:
+    """The warm-up: a flush while the real-time loop runs holds the GIL; the first one used
+    to import numpy.ma (np.percentile) and compile patterns, 10-45 ms with the GIL held, the
+    longest cycle gap before the fault in every real-time run (9-26 ms on an idle host, 1 s
+    in). Flusher.start() runs every path of a flush first. A fresh interpreter, so that other
+    tests' imports do not hide one."""
+    import subprocess
+    import sys
+
+    tests = str(Path(__file__).resolve().parent)
+    out = subprocess.run([sys.executable, "-c", WARM_FLUSH_PROBE.format(tests=tests)],
+                         capture_output=True, text=True, check=True, timeout=120)
+    assert out.stdout.strip() == "", f"imported in the loop's first flush: {out.stdout}"
+
+
+def test_the_flush_thread_holds_the_gil_briefly_while_the_controller_runs(
+        tmp_path: Path) -> None:
+    """While the flush thread runs, the interpreter's switch interval is GIL_SWITCH_INTERVAL_S
+    (0.5 ms, not CPython's 5 ms: how long the cycle can wait for the GIL while a flush
+    formats rows), and it is given back when the controller returns."""
+    import sys
+
+    from firmware_py.flush import GIL_SWITCH_INTERVAL_S
+
+    rig = Rig()
+    app = ControllerApp(rig.app.bus, AppConfig(stats_path=tmp_path / "stats.json",
+                                              trace_path=tmp_path / "trace.csv"))
+    seen: list[float] = []
+    app.loop.run = lambda: seen.append(sys.getswitchinterval())  # type: ignore[method-assign]
+    default = sys.getswitchinterval()
+    assert default > GIL_SWITCH_INTERVAL_S
+    app.run()
+    assert seen == [GIL_SWITCH_INTERVAL_S]
+    assert sys.getswitchinterval() == default
