@@ -1024,3 +1024,42 @@ def test_ridethrough_figures_tool_rows_and_bad_argument(
     p1, p2, p3 = grab(text, r"observer poles ([−\-\d.]+), ([−\-\d.]+), ([−\-\d.]+) s⁻¹", 3)
     for doc, value in zip((p3, p2, p1), poles, strict=True):
         printed(doc, value)
+
+
+def _encoder_loss_sets(text: str) -> dict[str, list[tuple[bool, float, int, float, float]]]:
+    """The data file of the "Timing with the encoders lost" table: per set, each run's
+    (pass, final speed, aged, sensor-to-torque p50, longest cycle gap before the onset)."""
+    sets: dict[str, list[tuple[bool, float, int, float, float]]] = {}
+    current = ""
+    run = re.compile(r"run \d+: exit \d+, attempts \d, pass (\w+), .*?longest cycle gap before "
+                     r"onset ([\d.]+) ms, aged (\d+), .*?final speed ([-\d.]+) m/s, "
+                     r"sensor-to-torque p50/p99 (\d+)/\d+ us")
+    for line in text.splitlines():
+        if line.startswith("# set: "):
+            current = line[len("# set: "):].split(",")[0]
+            sets[current] = []
+        elif (m := run.match(line)) is not None:
+            sets[current].append((m.group(1) == "True", float(m.group(4)), int(m.group(3)),
+                                  float(m.group(5)), float(m.group(2))))
+    return sets
+
+
+def test_safety_encoder_loss_timing_table_is_the_data_file() -> None:
+    """Each row of the table: runs, passes, the largest |final speed|, the runs whose samples
+    were nearly all carried forward (`aged` over 1000), the median sensor-to-torque p50, the
+    range of the longest cycle gap before the fault."""
+    text = page("docs/safety.md")
+    name = grab(text, r"\[data/(realtime-repeat-gap-encoders-permanent-[\d-]+\.txt)\]")[0]
+    sets = _encoder_loss_sets((ROOT / "docs/data" / name).read_text(encoding="utf-8"))
+    raw = (ROOT / "docs/safety.md").read_text(encoding="utf-8")
+    rows = re.findall(r"^\s*\| `(rr-[\w-]+)` \| \w+ \| \w+ \| (\d+) of (\d+) \| ([\d.]+) m/s "
+                      r"\| (\d+) \| ([\d.]+) ms \| ([\d.]+)-([\d.]+) ms \|$", raw, flags=re.M)
+    assert len(rows) == len(sets) == 9
+    for key, passed, runs, speed, aged, p50, gap_lo, gap_hi in rows:
+        got = sets[key]
+        assert (int(passed), int(runs)) == (sum(r[0] for r in got), len(got)), key
+        printed(speed, max(abs(r[1]) for r in got))
+        assert int(aged) == sum(r[2] > 1000 for r in got), key
+        printed(p50, float(np.median([r[3] for r in got])) / 1000.0)
+        printed(gap_lo, min(r[4] for r in got))
+        printed(gap_hi, max(r[4] for r in got))
