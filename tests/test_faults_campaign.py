@@ -290,3 +290,14 @@ def test_speed_rms_baseline_is_the_mean_of_the_no_fault_seeds(tmp_path: Path) ->
     worse = {**fault, "speed_rms_error_after_onset_m_s": 0.046, "reasons": [], "pass": True}
     apply_baselines([none("s3", None), none("s4", 4), worse])
     assert not worse["pass"] and "the mean of 2 no-fault runs" in str(worse["reasons"])
+
+
+def test_a_bound_is_met_at_exactly_its_value() -> None:
+    """An orderly stop two controller cycles after its signal is 4 ms, within its 4 ms bound;
+    in floating point (3.0 + 2·0.002 − 3.0)·1e3 is 4.0000000000000036, and the campaign
+    judged kill-controller-TERM-standing over its bound (lockstep, 2026-12-17)."""
+    from etwrv.faults.analyse import elapsed_ms
+
+    for ref in (0.0, 2.01, 3.0, 4.002, 12345.678):
+        assert elapsed_ms(ref, ref + 2 * 0.002) == 4.0
+        assert elapsed_ms(ref, ref + 0.2021) > 202.0

@@ -386,6 +386,12 @@ _KEEP_BALANCING = ("none", "ride_through", "ride_or_degraded", "balanced", "cont
 _CUTS = ("torque_off", "fall_safe", "orderly_stop")
 
 
+def elapsed_ms(ref_s: float, at_s: float) -> float:
+    """``at_s - ref_s`` in ms to the nanosecond: two cycles after a signal at 3.0 s are 4 ms,
+    not 4.000000000000448 (which failed an orderly stop within its 4 ms bound)."""
+    return round((at_s - ref_s) * 1e3, 6)
+
+
 def _reference_s(case: Case, r: dict[str, Any], onset: float) -> float | None:
     """The time the case's bound counts from (None: it never happened; "start" is the
     onset, set to the controller's first cycle)."""
@@ -492,7 +498,7 @@ def verdict(case: Case, r: dict[str, Any], torque_cut: bool, onset: float) -> li
         else:
             at = None if cut is None else cut["t_s"]
             what = "the torque cut"
-        if at is not None and (at - ref) * 1e3 > bound:
+        if at is not None and elapsed_ms(ref, at) > bound:
             reasons.append(f"{what} {round((at - ref) * 1e3, 1)} ms after the {case.bound_from} "
                            f"> bound {bound:g} ms")
         elif at is None and (expect in _CUTS or expect == "tiltback" or states) \
