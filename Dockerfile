@@ -6,19 +6,23 @@
 #   tools/build-base-image && \
 #   docker build --build-arg BASE_IMAGE=etwrv-base:bookworm -t etwrv:local .   # no registry
 #
-# The base must be Debian-like with Python >= 3.11. python:3.11-slim has python3 and venv;
-# tools/build-base-image puts python3, python3-venv and python3-pip into its debootstrap rootfs
-# before importing it; any other Debian base without them gets them from apt below.
+# The base must be Debian-like with Python >= 3.11. python:3.11-slim has python3 and venv and
+# gets iproute2 (the vcan service's `ip`) from apt below; tools/build-base-image puts python3,
+# python3-venv, python3-pip and iproute2 into its debootstrap rootfs, so a build on it with
+# `--build-arg PIP_NO_INDEX=1` and a filled wheelhouse needs no network at all.
 ARG BASE_IMAGE=python:3.11-slim
 FROM ${BASE_IMAGE}
 
 ARG DEBIAN_FRONTEND=noninteractive
 RUN set -eux; \
-    need="iproute2"; \
+    need=""; \
+    command -v ip >/dev/null 2>&1 || need="iproute2"; \
     python3 -c 'import venv, ensurepip' 2>/dev/null || need="$need python3 python3-venv python3-pip"; \
-    apt-get update; \
-    apt-get install -y --no-install-recommends $need; \
-    rm -rf /var/lib/apt/lists/*; \
+    if [ -n "$need" ]; then \
+        apt-get update; \
+        apt-get install -y --no-install-recommends $need; \
+        rm -rf /var/lib/apt/lists/*; \
+    fi; \
     python3 -c 'import sys; assert sys.version_info >= (3, 11), sys.version'
 
 # A venv keeps pip away from the system Python (Debian's is externally managed, PEP 668).
