@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from etwrv.faults.analyse import TORQUE_LIMIT_NM
+from etwrv.faults.analyse import TORQUE_LIMIT_NM, elapsed_ms
 from etwrv.faults.matrix import Case, load_matrix
 from etwrv.faults.report import safety_rows
 from etwrv.runners.runfiles import read_table
@@ -152,7 +152,9 @@ def test_quick_case_meets_its_row(row: str, quick_run: dict[str, dict[str, Any]]
         else:
             at = _first(states, ("SAFE", "FAULT"), ref)
         assert at is not None, (case.name, states)
-        assert (at - ref) * 1e3 <= case.bound_ms, (case.name, at, ref, case.bound_ms)
+        # In ms to the nanosecond, as the campaign judges it: two cycles after a signal at
+        # 2.012 s are 4 ms, not (2.012 + 0.004 - 2.012)·1e3 = 4.0000000000000036.
+        assert elapsed_ms(ref, at) <= case.bound_ms, (case.name, at, ref, case.bound_ms)
     if expect in CUTS:
         cut = next(s for s in states if s["state"] in ("SAFE", "FAULT") and s["t_s"] >= onset)
         if expect == "orderly_stop":
@@ -160,7 +162,7 @@ def test_quick_case_meets_its_row(row: str, quick_run: dict[str, dict[str, Any]]
         if case.bound_from != "start" and case.target != "emulator":  # drives IDLE too
             idle_ref, idle_ms = (cut["t_s"], 4.0) if expect == "orderly_stop" else (
                 ref, case.bound_ms)  # an orderly stop: with its SAFE
-            assert all(x is not None and (x - idle_ref) * 1e3 <= idle_ms + 2.0
+            assert all(x is not None and elapsed_ms(idle_ref, x) <= idle_ms + 2.0
                        for x in r["drives_idle_at_s"]), (case.name, r["drives_idle_at_s"])
     if case.saturates:
         assert bus["at_limit"] > 0, (case.name, bus)
