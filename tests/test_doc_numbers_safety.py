@@ -1063,3 +1063,37 @@ def test_safety_encoder_loss_timing_table_is_the_data_file() -> None:
         printed(p50, float(np.median([r[3] for r in got])) / 1000.0)
         printed(gap_lo, min(r[4] for r in got))
         printed(gap_hi, max(r[4] for r in got))
+
+
+def test_safety_encoder_loss_drift_is_the_data_file() -> None:
+    """The speed drift with the encoders lost is g times the pitch estimate's error: the fit,
+    its correlation and the late pitch errors of the runs past the hold bound, recomputed from
+    every run's line of tools/encoder_loss_drift.py's output."""
+    text = page("docs/safety.md")
+    name = grab(text, r"\[data/(encoder-loss-drift-[\d-]+\.txt)\]")[0]
+    line = re.compile(r"\S+ run\d+: pitch error before [-+\d.]+ deg, late ([-+\d.]+) deg; "
+                      r"speed error rate late ([-+\d.]+) m/s\^2; final speed ([-+\d.]+) m/s")
+    runs = [(float(m.group(1)), float(m.group(2)), float(m.group(3)))
+            for m in map(line.match, (ROOT / "docs/data" / name).read_text().splitlines()) if m]
+    assert len(runs) == 20
+    late = np.radians([r[0] for r in runs])
+    rate = np.array([r[1] for r in runs])
+    slope, intercept = np.polyfit(late, rate, 1)
+    doc_slope, doc_offset, doc_r = grab(
+        text, r"grows at ([\d.]+) m/s² per rad × \(the pitch estimate's error − ([\d.]+)°\), "
+              r"correlation ([\d.]+) over the (?:\d+) runs", 3)
+    printed(doc_slope, slope)
+    printed(doc_offset, float(np.degrees(-intercept / slope)))
+    printed(doc_r, float(np.corrcoef(late, rate)[0, 1]))
+    assert abs(slope - 9.81) < 0.5, "the drift is g times the pitch error, within the fit"
+    past = [r[0] for r in runs if abs(r[2]) > 0.10]
+    rest = [r[0] for r in runs if abs(r[2]) <= 0.10]
+    lo, hi, rest_lo, rest_hi = grab(
+        text, r"rose furthest after the loss, to ([\d.]+)-([\d.]+)° \(([\d.]+)-([\d.]+)° in the "
+              r"others\)", 4)
+    printed(lo, min(past))
+    printed(hi, max(past))
+    printed(rest_lo, min(rest))
+    printed(rest_hi, max(rest))
+    printed(grab(text, r"has to stay put to 0\.05 / \(9\.81 · 7\.4\) rad = ([\d.]+)°")[0],
+            float(np.degrees(0.05 / (9.81 * 7.4))))
