@@ -301,3 +301,21 @@ def test_a_bound_is_met_at_exactly_its_value() -> None:
     for ref in (0.0, 2.01, 3.0, 4.002, 12345.678):
         assert elapsed_ms(ref, ref + 2 * 0.002) == 4.0
         assert elapsed_ms(ref, ref + 0.2021) > 202.0
+
+
+@pytest.mark.parametrize(("states", "expected"), [
+    ((2, 2, 2, 3, 3), 1),  # the next cycle after the signal stopped
+    ((2, 2, 3), 1),        # the cycle in flight (stamped before the signal) stopped, then exit
+    ((2, 2, 2, 2, 4), 2),  # FAULT two cycles after the signal
+    ((2, 2, 2, 2, 2), None),
+])
+def test_cycles_to_stop_counts_the_cycle_the_signal_landed_in(
+        tmp_path: Path, states: tuple[int, ...], expected: int | None) -> None:
+    """Rows are stamped with their cycle's start: with the signal at 10.0045 s the third row
+    (10.004 s) is the cycle in flight. Its SAFE was counted as never reached (2026-12-25,
+    tests/test_safety_rows.py in CI: SAFE stamped 0.1 ms before the signal, no row after)."""
+    from etwrv.faults.analyse import cycles_to_stop
+
+    rows = "".join(f"{10.0 + 0.002 * i:.4f},{i},{s}\n" for i, s in enumerate(states))
+    (tmp_path / "controller_trace.csv").write_text("mono_s,cycle,state\n" + rows)
+    assert cycles_to_stop(tmp_path, 10.0045) == expected

@@ -143,9 +143,15 @@ def test_quick_case_meets_its_row(row: str, quick_run: dict[str, dict[str, Any]]
         elif expect == "orderly_stop":  # the controller's cycles after the signal, its trace
             kill = next(e["mono_s"] for e in r["process_faults"] if e["event"] == "start")
             trace = read_table(Path(r["folder"]) / "controller_trace.csv")
+            before = trace["state"][trace["mono_s"] <= kill]  # SAFE 3, FAULT 4
             after_kill = trace["state"][trace["mono_s"] > kill]
-            cycles = int(np.argmax(after_kill >= 3.0)) + 1  # SAFE 3, FAULT 4
-            assert after_kill[cycles - 1] >= 3.0 and cycles == r["signal_to_stop_cycles"]
+            if len(before) >= 2 and before[-1] >= 3.0 > before[-2]:
+                cycles = 1  # the cycle in flight when the signal came (stamped before it)
+            else:
+                assert (after_kill >= 3.0).any(), (case.name, "no SAFE/FAULT after the signal")
+                cycles = int(np.argmax(after_kill >= 3.0)) + 1
+            assert cycles == r["signal_to_stop_cycles"], (case.name, cycles,
+                                                          r["signal_to_stop_cycles"])
             at = ref + cycles * 0.002
         elif case.states or expect == "degraded":
             at = _first(states, case.states or ("DEGRADED",), ref)

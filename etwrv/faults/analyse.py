@@ -260,12 +260,22 @@ def host_stalls(folder: Path, emu: dict[str, np.ndarray] | None, info: dict[str,
 
 def cycles_to_stop(folder: Path, signal_mono_s: float) -> int | None:
     """Controller cycles from a signal (its CLOCK_MONOTONIC time) to the first SAFE/FAULT row,
-    that one included: 1 when the very next cycle stopped (the controller's own trace)."""
+    that one included: 1 when the very next cycle stopped (the controller's own trace).
+
+    A row is stamped with its cycle's start. A signal that lands inside a cycle, before that
+    cycle's update, is handled by it: its row is dated before the signal and is the stop (the
+    row before it is not). That is 1 too (2026-12-25: SAFE stamped 0.1 ms before the signal,
+    and the process gone before another row; counted as never reached before this)."""
     ctrl = _table(folder / "controller_trace.csv")
     if ctrl is None:
         return None
+    stopped = np.isin(ctrl["state"], [3.0, 4.0])
     rows = ctrl["mono_s"] > signal_mono_s
-    cut = np.nonzero(rows & np.isin(ctrl["state"], [3.0, 4.0]))[0]
+    first_after = int(np.argmax(rows)) if rows.any() else len(rows)
+    in_flight = first_after - 1  # the cycle running when the signal came
+    if in_flight >= 1 and stopped[in_flight] and not stopped[in_flight - 1]:
+        return 1
+    cut = np.nonzero(rows & stopped)[0]
     if not cut.size:
         return None
     return int(np.count_nonzero(rows[: cut[0] + 1]))
