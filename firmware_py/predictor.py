@@ -29,9 +29,18 @@ are present::
   torques applied since (a ring of the last ``history_cycles`` pitch estimates and torques):
   gyro_y += Σ dt·(A43·θ̂_k + B4·C_θ,k + d_ω) over the n cycles of its age, and the specific
   force is rotated by the pitch change over them, so the step sees a present sample
-  (docs/safety.md, "Late samples"). The disturbance is learnt from a carried sample only
-  when the previous one was carried over as many cycles (a constant delay: the residual is the
-  sample's own one-step residual, late).
+  (docs/safety.md, "Late samples").
+
+The disturbance is learnt from each real measurement against the prediction from the last real
+one, however many predicted cycles lie between (d_ω from the gyro, d_v from the speed, which
+needs both sensors): that residual is the sum of the one-step residuals it spans, so the
+updates telescope as they do with no gap, and a gap or a late sample adds no noise of its own.
+Learning only from two real samples in a row had left the differentiated speed's noise
+(about 5 m/s² a cycle, cancelling from one cycle to the next) uncancelled at every gap: with
+20 % of the IMU samples lost the learnt d_v wandered by ±0.2 m/s², and the value it had when
+the encoders were lost drifted the speed by 0.33 m/s in 6 s (docs/safety.md, "Timing with the
+encoders lost"). A span longer than ``max_learn_span_cycles`` or one the wheel-rate Kalman
+filter corrected is not learnt: the next real measurement starts a new one.
 
 Before any of this, the wheels and the IMU are checked against each other
 (firmware_py/agreement.py): a measurement that disagrees is treated as missing this cycle.
@@ -108,6 +117,12 @@ def wheel_rate_kalman_gain(a43: float, a23: float, radius_m: float, dt_s: float,
     return float(k[0, 0]), float(k[1, 0]), float(k[2, 0])
 
 
+def max_learn_span_cycles(disturbance_time_constant_s: float, period_s: float) -> int:
+    """The longest chain of predicted cycles a residual is learnt across (both backends): a
+    gap learnt at once moves d by β·span times its mean residual, at most half of it."""
+    return max(1, int(0.5 * disturbance_time_constant_s / period_s))
+
+
 def check_history_cycles(history_cycles: int) -> None:
     """Refuse a late-sample history ring of a size outside [1, 100000] (both backends)."""
     if not 1 <= history_cycles <= 100_000:
@@ -137,6 +152,8 @@ class SamplePredictor:
         self.gain = wheel_rate_kalman_gain(self.a43, self.a23, self.radius_m, period_s)
         self.disturbance_time_constant_s = disturbance_time_constant_s
         self.sync_time_constant_s = sync_time_constant_s
+        self.max_learn_span_cycles = max_learn_span_cycles(disturbance_time_constant_s,
+                                                           period_s)
         self.reset()
 
     def reset(self) -> None:
@@ -155,11 +172,15 @@ class SamplePredictor:
         self._gyro_x = 0.0
         self._gyro_z = 0.0
         self.started = False
-        self.last_real = False  # the previous cycle had both sensors
+        # Model steps since the rate (speed) was last a real measurement; -1: no chain to
+        # learn from (before the first real one, after a Kalman correction).
+        self._rate_span = -1
+        self._speed_span = -1
+        self.learnt_rate = False  # this cycle updated d_ω (d_v)
+        self.learnt_speed = False
         self.carried = False  # this cycle's IMU sample was late and carried forward
         self.carried_samples = 0
         self.carried_cycles = 0  # this cycle's sample: carried over so many cycles
-        self._last_carried_cycles = 0  # the last cycle's
         self._hist_n = 0
         self._clock_s = 0.0  # sum of the cycles' dt (the agreement check's time)
         self._imu_used = False  # this cycle's measurements after the agreement check
@@ -173,7 +194,8 @@ class SamplePredictor:
         self.speed_m_s = speed_m_s
         self._est_pitch = pitch_rad
         self.started = True
-        self.last_real = False
+        self._rate_span = -1
+        self._speed_span = -1
 
     def fill(self, m: Measurements, imu_new: bool, left_new: bool, right_new: bool,
              dt_s: float, imu_lost: bool = False, imu_sample_age_s: float = 0.0) -> bool:
@@ -226,6 +248,8 @@ class SamplePredictor:
                 th_pred += k[0] * nu
                 w_pred += k[1] * nu
                 v_pred += k[2] * nu
+                self._rate_span = -1  # no longer the model's prediction: not learnt from
+                self._speed_span = -1
             # The estimator integrates the synthesized gyro: the filter's rate plus a pull of
             # the estimator's pitch onto the filter's within sync_time_constant_s.
             est = self._est_pitch
@@ -317,10 +341,10 @@ class SamplePredictor:
 
     def learn(self, torque_nm: float, pitch_rad: float, pitch_rate_rad_s: float,
               speed_m_s: float, imu_real: bool, enc_real: bool, dt_s: float) -> None:
-        """After the step: with the IMU real, the step's estimate is the new state (and, with
-        both sensors real two cycles running, the model's one-step residual updates the
-        disturbance, low-pass); without it the filter keeps its own state. A measurement the
-        agreement check dropped this cycle counts as not real."""
+        """After the step: with the IMU real, the step's estimate is the new state and its
+        residual against the prediction from the last real measurement updates the
+        disturbance, low-pass (module docstring); without it the filter keeps its own state.
+        A measurement the agreement check dropped this cycle counts as not real."""
         imu_real = imu_real and self._imu_used
         enc_real = enc_real and self._enc_used
         size = self.history_cycles
@@ -331,18 +355,23 @@ class SamplePredictor:
         self._hist_i = 0 if i == size else i
         if self._hist_n < size:
             self._hist_n += 1
-        # A carried sample stands for now. Carried over as many cycles as the last one, its
-        # residual against the one-step prediction is the measured sample's own one-step
-        # residual, n cycles late (the carry adds the same model terms the prediction does):
-        # learnt like an on-time one, so that a constant transport delay does not freeze the
-        # disturbance. A carry length that changed would add or drop a model step: not learnt.
-        same_carry = self.carried_cycles == self._last_carried_cycles
-        if imu_real and enc_real and self.last_real and same_carry:
-            beta = dt_s / (self.disturbance_time_constant_s + dt_s)
+        # This cycle's prediction is one more model step of each chain. A carried sample
+        # stands for now: its residual covers the measured samples since the last real one
+        # (the carry adds the model steps the prediction added for the cycles it spans), so
+        # the sum over a run still telescopes, whatever the carry lengths.
+        limit = self.max_learn_span_cycles
+        rate_span = self._rate_span + 1 if self._rate_span >= 0 else -1
+        speed_span = self._speed_span + 1 if self._speed_span >= 0 else -1
+        both = imu_real and enc_real
+        beta = dt_s / (self.disturbance_time_constant_s + dt_s)
+        self.learnt_rate = imu_real and 0 < rate_span <= limit
+        if self.learnt_rate:
             self.dist_pitch_rad_s2 += beta * ((pitch_rate_rad_s - self._pred_rate) / dt_s)
+        self.learnt_speed = both and 0 < speed_span <= limit
+        if self.learnt_speed:
             self.dist_speed_m_s2 += beta * ((speed_m_s - self._pred_speed) / dt_s)
-        self.last_real = imu_real and enc_real
-        self._last_carried_cycles = self.carried_cycles
+        self._rate_span = 0 if imu_real else rate_span
+        self._speed_span = 0 if both else speed_span
         self.torque_nm = torque_nm
         self._est_pitch = pitch_rad
         if imu_real:

@@ -230,15 +230,16 @@ class _Bound:
         self.pred_nod = (e_wp_nod, e_vp_nod)
 
     def learn(self, p: SamplePredictor, delta_w: float, delta_v: float, imu_real: bool,
-              enc_real: bool, carried: bool, was_real: bool) -> None:
+              enc_real: bool, learnt_rate: bool, learnt_speed: bool) -> None:
         """The state's bounds after ``learn`` (``delta_*``: the measured minus the predicted
-        rate and speed of the float twin, the disturbance update's input)."""
+        rate and speed of the float twin, the disturbance update's input; ``learnt_*``: the
+        float twin updated d_ω / d_v this cycle)."""
         e_tp, e_wp, e_vp = self.pred
-        if imu_real and enc_real and was_real and not carried:
-            den = p.disturbance_time_constant_s + P
-            shrink = p.disturbance_time_constant_s / den
-            for name, e_nod, delta in (("dw", self.pred_nod[0], delta_w),
-                                       ("dv", self.pred_nod[1], delta_v)):
+        den = p.disturbance_time_constant_s + P
+        shrink = p.disturbance_time_constant_s / den
+        for name, e_nod, delta, learnt in (("dw", self.pred_nod[0], delta_w, learnt_rate),
+                                           ("dv", self.pred_nod[1], delta_v, learnt_speed)):
+            if learnt:
                 grown = getattr(self, name) * shrink + (L / 2 + e_nod) / den \
                     + abs(delta) * (E_DT + L) / (den * den) + L
                 setattr(self, name, grown)
@@ -308,10 +309,11 @@ def _drive() -> tuple[dict[str, float], dict[str, dict[str, float]], SamplePredi
             delta_w = rate - fp._pred_rate
             delta_v = speed - fp._pred_speed
             enc_real = left and right and not dropped_left
-            was_real = fp.last_real
             fp.learn(torque, pitch, rate, speed, imu, left and right, P)
             qp.learn(torque, pitch, rate, speed, imu, left and right, P)
-            bound.learn(shadow, delta_w, delta_v, imu, enc_real, fp.carried, was_real)
+            assert (fp.learnt_rate, fp.learnt_speed) == (qp.learnt_rate, qp.learnt_speed), i
+            bound.learn(shadow, delta_w, delta_v, imu, enc_real, fp.learnt_rate,
+                        fp.learnt_speed)
             history.append((pitch, torque))
             for name, b in zip(STATE, (bound.th, bound.w, bound.v, bound.dw, bound.dv,
                                        bound.u), strict=True):

@@ -183,7 +183,10 @@ def test_carry_forward_integrates_the_model_over_the_age() -> None:
     p = SamplePredictor(cfg, PERIOD_S)
     p.start(0.0, 0.0, 0.0)
     pitch, torque = 0.02, 30.0
-    for _ in range(10):  # ten cycles at a constant pitch estimate and torque
+    for _ in range(10):  # ten on-time cycles at a constant pitch estimate and torque
+        m0 = Measurements()
+        m0.accel_z_m_s2 = G
+        assert not p.fill(m0, True, True, True, PERIOD_S, False, 0.0)
         p.learn(torque, pitch, 0.0, 0.0, True, True, PERIOD_S)
     m = Measurements()
     m.gyro_y_rad_s = 0.1
@@ -194,8 +197,14 @@ def test_carry_forward_integrates_the_model_over_the_age() -> None:
     dpitch = sum(PERIOD_S * (0.1 + (i + 1) * PERIOD_S * acc) for i in range(4))
     assert math.atan2(-m.accel_x_m_s2, m.accel_z_m_s2) == pytest.approx(dpitch)
     dist = p.dist_pitch_rad_s2
-    p.learn(torque, pitch, 0.1, 0.0, True, True, PERIOD_S)
-    assert p.dist_pitch_rad_s2 == dist  # no disturbance learnt from a carried sample
+    pred_rate = p._pred_rate
+    p.learn(torque, pitch, m.gyro_y_rad_s, 0.0, True, True, PERIOD_S)
+    # A carried sample's residual (against the prediction from the last real sample) is
+    # learnt like any other: d_ω moves by β·residual/dt.
+    beta = PERIOD_S / (p.disturbance_time_constant_s + PERIOD_S)
+    assert p.learnt_rate and p.learnt_speed
+    assert p.dist_pitch_rad_s2 == pytest.approx(
+        dist + beta * (m.gyro_y_rad_s - pred_rate) / PERIOD_S)
     m2 = Measurements()
     m2.gyro_y_rad_s = 0.1
     p.fill(m2, True, True, True, PERIOD_S, False, 0.0)

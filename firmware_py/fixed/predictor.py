@@ -3,8 +3,9 @@ for the model, the paths of ``fill`` and the disturbance learning) in saturating
 
 ``FixedSamplePredictor(config, period_s)`` is a drop-in replacement (``reset``, ``start``,
 ``fill``, ``learn``; ``agreement``, ``started``, ``carried``, ``carried_samples``,
-``last_real``, and the state as floats: ``pitch_rad``, ``pitch_rate_rad_s``, ``speed_m_s``,
-``torque_nm``, ``dist_pitch_rad_s2``, ``dist_speed_m_s2``). The fixed backend's app builds it
+``learnt_rate``, ``learnt_speed``, ``max_learn_span_cycles``, and the state as floats:
+``pitch_rad``, ``pitch_rate_rad_s``, ``speed_m_s``, ``torque_nm``, ``dist_pitch_rad_s2``,
+``dist_speed_m_s2``). The fixed backend's app builds it
 (firmware_py.fixed.select.make_predictor).
 
 Formats (firmware_py.fixed.qmath): pitch [rad], rates [rad/s], speed [m/s], the learnt
@@ -60,6 +61,7 @@ from firmware_py.fixed.qmath import (
 from firmware_py.predictor import (
     G_STANDARD,
     check_history_cycles,
+    max_learn_span_cycles,
     nominal_model,
     wheel_rate_kalman_gain,
 )
@@ -113,6 +115,8 @@ class FixedSamplePredictor:
         self.radius_m = c.wheel_radius_m
         self.gain = wheel_rate_kalman_gain(self.a43, self.a23, self.radius_m, period_s)
         self.disturbance_time_constant_s = disturbance_time_constant_s
+        self.max_learn_span_cycles = max_learn_span_cycles(disturbance_time_constant_s,
+                                                           period_s)
         self.sync_time_constant_s = sync_time_constant_s
         self.q_a43 = _const("A43 = -ref_torque_per_lean_nm_rad·B4", self.a43)
         self.q_b4 = _const("B4 = 1/ref_torque_per_pitch_accel_nm_s2_rad", self.b4)
@@ -189,11 +193,13 @@ class FixedSamplePredictor:
         self._ax = 0
         self._az = 0
         self.started = False
-        self.last_real = False
+        self._rate_span = -1  # model steps since the last real rate (speed); -1: no chain
+        self._speed_span = -1
+        self.learnt_rate = False
+        self.learnt_speed = False
         self.carried = False
         self.carried_samples = 0
         self.carried_cycles = 0  # this cycle's sample: carried over so many cycles
-        self._last_carried_cycles = 0  # the last cycle's
         self._hist_n = 0
         self._imu_used = False
         self._enc_used = False
@@ -206,7 +212,8 @@ class FixedSamplePredictor:
         self.speed = _q(speed_m_s, _SCALE24)
         self._est_pitch = self.pitch
         self.started = True
-        self.last_real = False
+        self._rate_span = -1
+        self._speed_span = -1
 
     def fill(self, m: Measurements, imu_new: bool, left_new: bool, right_new: bool,
              dt_s: float, imu_lost: bool = False, imu_sample_age_s: float = 0.0) -> bool:
@@ -261,6 +268,8 @@ class FixedSamplePredictor:
                 th_pred = add(th_pred, mul24(k[0], nu))
                 w_pred = add(w_pred, mul24(k[1], nu))
                 v_pred = add(v_pred, mul24(k[2], nu))
+                self._rate_span = -1  # corrected: not learnt from (SamplePredictor)
+                self._speed_span = -1
             est = self._est_pitch
             pull = sub(sub(th_pred, est), mul24(w_pred, dt))
             rate = add(w_pred, mul24(pull, self.q_inv_sync))
@@ -355,7 +364,8 @@ class FixedSamplePredictor:
     def learn(self, torque_nm: float, pitch_rad: float, pitch_rate_rad_s: float,
               speed_m_s: float, imu_real: bool, enc_real: bool, dt_s: float) -> None:
         """After the step (SamplePredictor.learn): the step's estimate becomes the state while
-        the IMU is real; the disturbance is learnt with both sensors real two cycles running."""
+        the IMU is real; its residual against the prediction from the last real measurement
+        updates the disturbance (d_v: with both sensors real)."""
         imu_real = imu_real and self._imu_used
         enc_real = enc_real and self._enc_used
         u = _q(torque_nm, _SCALE16)
@@ -368,18 +378,26 @@ class FixedSamplePredictor:
         self._hist_i = 0 if i == size else i
         if self._hist_n < size:
             self._hist_n += 1
-        # A carried sample is learnt when the last one was carried as far (SamplePredictor).
-        same_carry = self.carried_cycles == self._last_carried_cycles
-        if imu_real and enc_real and self.last_real and same_carry:
+        # Against the prediction from the last real measurement (SamplePredictor.learn).
+        limit = self.max_learn_span_cycles
+        rate_span = self._rate_span + 1 if self._rate_span >= 0 else -1
+        speed_span = self._speed_span + 1 if self._speed_span >= 0 else -1
+        both = imu_real and enc_real
+        self.learnt_rate = imu_real and 0 < rate_span <= limit
+        self.learnt_speed = both and 0 < speed_span <= limit
+        if self.learnt_rate or self.learnt_speed:
             # β·(Δ/dt) = Δ/(τ_d + dt): one division.
             den = add(self.q_tau_d, _q(dt_s, _SCALE24))
-            rate = _q(pitch_rate_rad_s, _SCALE24)
-            speed = _q(speed_m_s, _SCALE24)
-            self.dist_pitch = add(self.dist_pitch, div(sub(rate, self._pred_rate), den, FRAC24))
-            self.dist_speed = add(self.dist_speed, div(sub(speed, self._pred_speed), den,
-                                                       FRAC24))
-        self.last_real = imu_real and enc_real
-        self._last_carried_cycles = self.carried_cycles
+            if self.learnt_rate:
+                rate = _q(pitch_rate_rad_s, _SCALE24)
+                self.dist_pitch = add(self.dist_pitch,
+                                      div(sub(rate, self._pred_rate), den, FRAC24))
+            if self.learnt_speed:
+                speed = _q(speed_m_s, _SCALE24)
+                self.dist_speed = add(self.dist_speed,
+                                      div(sub(speed, self._pred_speed), den, FRAC24))
+        self._rate_span = 0 if imu_real else rate_span
+        self._speed_span = 0 if both else speed_span
         self.torque = u
         self._est_pitch = th
         if imu_real:
