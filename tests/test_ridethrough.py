@@ -159,6 +159,45 @@ def test_encoders_lost_for_good_riding_stops_and_holds_within_the_creep_bound(
     assert np.max(np.abs(run.torque_nm)) <= 50.0
 
 
+def _learnt_speed_disturbance(backend: str, faults: tuple[str, ...]) -> tuple[float, float]:
+    """fig3 riding at 0.8 m/s: the predictor's d_v at 3.0 s (where the encoder cases lose the
+    encoders) and its standard deviation over 1.5-3.0 s."""
+    seen: list[float] = []
+
+    def observe(emu, ctrl) -> None:  # type: ignore[no-untyped-def]
+        if emu.sim.t_s >= 1.5:
+            seen.append(float(ctrl.predictor.dist_speed_m_s2))
+
+    run_lockstep(faults=faults, duration_s=3.0, backend=backend, on_cycle=observe)
+    return seen[-1], float(np.std(seen))
+
+
+IMU_TIMING_FAULTS = {
+    "3 ms jitter": "jitter:target=imu,start_s=0.5,duration_s=20,magnitude=3,seed={seed}",
+    "20 % of samples lost": "loss:target=imu,start_s=0.5,duration_s=20,magnitude=20,"
+                            "per=sample,seed={seed}",
+    "5 % of frames lost": "loss:target=imu,start_s=0.5,duration_s=20,magnitude=5,seed={seed}",
+}
+
+
+@pytest.mark.parametrize("backend", ["float", "fixed"])
+@pytest.mark.parametrize("timing", list(IMU_TIMING_FAULTS))
+def test_gaps_and_jitter_do_not_make_the_learnt_disturbance_wander(backend: str,
+                                                                   timing: str) -> None:
+    """The disturbance frozen when the encoders are lost is what the held speed creeps by
+    (docs/safety.md, "Timing with the encoders lost"). Learnt only from two real samples in a
+    row, each gap left the differentiated speed's noise uncancelled: with these faults d_v's
+    std over 1.5-3 s was 0.066-0.083 m/s² (on time 0.012) and its value at 3 s 0.08-0.54
+    (on time 0.34). Learnt across the gaps (firmware_py/predictor.py), it stays with the
+    on-time one."""
+    on_time, on_time_std = _learnt_speed_disturbance(backend, ())
+    for seed in (1, 2):
+        d_v, std = _learnt_speed_disturbance(
+            backend, (IMU_TIMING_FAULTS[timing].format(seed=seed),))
+        assert std <= 0.03 and on_time_std <= 0.015, (seed, std, on_time_std)
+        assert abs(d_v - on_time) <= 0.08, (seed, d_v, on_time)
+
+
 def test_rider_disable_while_riding_ramps_down_then_torque_off_at_standstill() -> None:
     run = run_lockstep(duration_s=7.0, rider_disable_at_s=3.0)
     assert run.speed_m_s[np.searchsorted(run.t_s, 3.0)] > 0.7  # riding at 0.8 m/s
