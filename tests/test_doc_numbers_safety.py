@@ -1054,7 +1054,7 @@ def test_safety_encoder_loss_timing_table_is_the_data_file() -> None:
     raw = (ROOT / "docs/safety.md").read_text(encoding="utf-8")
     rows = re.findall(r"^\s*\| `(rr-[\w-]+)` \| \w+ \| \w+ \| (\d+) of (\d+) \| ([\d.]+) m/s "
                       r"\| (\d+) \| ([\d.]+) ms \| ([\d.]+)-([\d.]+) ms \|$", raw, flags=re.M)
-    assert len(rows) == len(sets) == 11
+    assert len(rows) == len(sets) == 13
     for key, passed, runs, speed, aged, p50, gap_lo, gap_hi in rows:
         got = sets[key]
         assert (int(passed), int(runs)) == (sum(r[0] for r in got), len(got)), key
@@ -1097,3 +1097,53 @@ def test_safety_encoder_loss_drift_is_the_data_file() -> None:
     printed(rest_hi, max(rest))
     printed(grab(text, r"has to stay put to 0\.05 / \(9\.81 · 7\.4\) rad = ([\d.]+)°")[0],
             float(np.degrees(0.05 / (9.81 * 7.4))))
+
+
+def test_safety_disturbance_wander_is_the_data_file() -> None:
+    """The learnt d_v under imperfect IMU timing, before (7ad6a94) and after learning across
+    gaps: the ranges, spreads and held speeds safety.md states, from every line of
+    tools/disturbance_wander.py's two runs."""
+    text = page("docs/safety.md")
+    name = grab(text, r"\[data/(disturbance-wander-[\d-]+\.txt)\]")[0]
+    line = re.compile(r"(.+?)(?:, seed \d+)?: d_v at 3 s ([-+\d.]+) m/s\^2, std ([\d.]+); "
+                      r"held speed ([\d.]+) m/s")
+    runs: list[dict[str, list[tuple[float, float, float]]]] = []
+    for raw in (ROOT / "docs/data" / name).read_text(encoding="utf-8").splitlines():
+        if raw.startswith("# "):
+            runs.append({})
+        elif (m := line.match(raw)) is not None:
+            runs[-1].setdefault(m.group(1), []).append(
+                (float(m.group(2)), float(m.group(3)), float(m.group(4))))
+    assert len(runs) == 2, "the run before the change and the run after it"
+    before, after = runs
+    kinds = ("3 ms jitter", "20 % of samples lost", "5 % of frames lost")
+    assert all(len(r[k]) == 6 for r in runs for k in kinds)
+    got = grab(text, r"d_v at 3 s was ([\d.]+)-([\d.]+) m/s² with 3 ms of IMU jitter, "
+                     r"([\d.]+)-([\d.]+) with 20 % of the samples lost and ([\d.]+)-([\d.]+) "
+                     r"with 5 % of the frames lost, against ([\d.]+) on time", 7)
+    for i, kind in enumerate(kinds):
+        printed(got[2 * i], min(r[0] for r in before[kind]))
+        printed(got[2 * i + 1], max(r[0] for r in before[kind]))
+    printed(got[6], before["no fault"][0][0])
+    hi, on_time = grab(text, r"over 1\.5-3 s up to ([\d.]+) against ([\d.]+)\)", 2)
+    printed(hi, max(r[1] for k in kinds for r in before[k]))
+    printed(on_time, before["no fault"][0][1])
+    held = grab(text, r"the held speed reached ([\d.]+), ([\d.]+) and ([\d.]+) m/s", 3)
+    for doc, kind in zip(held, kinds, strict=True):
+        printed(doc, max(r[2] for r in before[kind]))
+    lo, hi, std = grab(text, r"The same cases: d_v at 3 s ([\d.]+)-([\d.]+) m/s² \(standard "
+                             r"deviation at most ([\d.]+)\)", 3)
+    printed(lo, min(r[0] for k in kinds for r in after[k]))
+    printed(hi, max(r[0] for k in kinds for r in after[k]))
+    printed(std, max(r[1] for k in kinds for r in after[k]))
+    held = grab(text, r"held speed at most ([\d.]+), ([\d.]+) and ([\d.]+) m/s", 3)
+    for doc, kind in zip(held, kinds, strict=True):
+        printed(doc, max(r[2] for r in after[kind]))
+    aged = grab(text, r"`aged` (\d+)-(\d+) of about 4600 cycles in the table's hog sets from "
+                      r"2026-12-25, (\d+)-(\d+) idle", 4)
+    sets = _encoder_loss_sets((ROOT / "docs/data" /
+                               grab(text, r"\[data/(realtime-repeat-gap-encoders-permanent-"
+                                          r"[\d-]+\.txt)\]")[0]).read_text(encoding="utf-8"))
+    hog = [r[2] for k in ("rr-encp-hog-1225", "rr-encp-hog-learn") for r in sets[k]]
+    idle = [r[2] for k in ("rr-encp-idle-1225", "rr-encp-idle-learn") for r in sets[k]]
+    assert [int(a) for a in aged] == [min(hog), max(hog), min(idle), max(idle)]

@@ -241,8 +241,9 @@ def test_a_constant_delay_still_teaches_the_predictor_its_disturbance(backend: s
     """A constant transport delay (a USB-CAN adapter, a gateway) makes every sample late, so
     every one is carried forward. Learning only from on-time samples froze the disturbance at
     its value at the delay's onset for the rest of the run (0.127 against 0.338 m/s² learnt
-    without the delay); carried as far as the sample before it, a sample's residual is its
-    own one-step residual, late, and is learnt."""
+    without the delay); a carried sample's residual against the prediction from the last
+    real one is the measured samples' own residuals, late, and is learnt
+    (firmware_py/predictor.py)."""
     seen: dict[str, float] = {}
 
     def observe(emu, ctrl) -> None:  # type: ignore[no-untyped-def]

@@ -187,9 +187,9 @@ def test_gaps_and_jitter_do_not_make_the_learnt_disturbance_wander(backend: str,
     """The disturbance frozen when the encoders are lost is what the held speed creeps by
     (docs/safety.md, "Timing with the encoders lost"). Learnt only from two real samples in a
     row, each gap left the differentiated speed's noise uncancelled: with these faults d_v's
-    std over 1.5-3 s was 0.066-0.083 m/s² (on time 0.012) and its value at 3 s 0.08-0.54
-    (on time 0.34). Learnt across the gaps (firmware_py/predictor.py), it stays with the
-    on-time one."""
+    std over 1.5-3 s was 0.033-0.083 m/s² (on time 0.012) and its value at 3 s 0.08-0.54
+    (on time 0.34) over seeds 1-6 (docs/data/disturbance-wander-2026-12-25.txt). Learnt
+    across the gaps (firmware_py/predictor.py), it stays with the on-time one."""
     on_time, on_time_std = _learnt_speed_disturbance(backend, ())
     for seed in (1, 2):
         d_v, std = _learnt_speed_disturbance(
