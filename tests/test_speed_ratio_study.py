@@ -78,6 +78,21 @@ def test_what_the_page_says_of_the_figures(study) -> None:  # type: ignore[no-un
     assert rows["loss 20 % of samples"]["predicted_fraction"] == pytest.approx(0.20, abs=0.03)
 
 
+def test_the_earlier_study_the_page_compares_with() -> None:
+    """The pooled ratios the page quotes for the study at 7ad6a94 (before the disturbance was
+    learnt across gaps) are its committed data file's."""
+    page = re.sub(r"\s+", " ", (ROOT / "docs" / "safety.md").read_text())
+    m = re.search(r"\[data/(speed-ratio-study-7ad6a94\.json)\]\([^)]*\), pooled: ([\d., and]+)×"
+                  r", the fault rows in the table's order but jitter 1 ms", page)
+    assert m, "docs/safety.md no longer quotes the study at 7ad6a94"
+    old = json.loads((ROOT / "docs" / "data" / m.group(1)).read_text())
+    want = [r["pooled_ratio"] for r in old["rows"]
+            if r["case"] not in ("no fault", "standing: no fault", "jitter 1 ms")]
+    got = [float(x) for x in re.split(r", and |, | and ", m.group(2).strip())]
+    assert got == [round(x, 2) for x in want]
+    assert old["commit"].startswith("7ad6a94")
+
+
 def test_the_committed_figures_are_what_the_code_gives(study) -> None:  # type: ignore[no-untyped-def]
     """One seed of two cases again: the lockstep rig is deterministic, so a change in the
     firmware or the plant that moves these figures must re-record the study."""
