@@ -360,8 +360,9 @@ class SamplePredictor:
         # (the carry adds the model steps the prediction added for the cycles it spans), so
         # the sum over a run still telescopes, whatever the carry lengths.
         limit = self.max_learn_span_cycles
-        rate_span = self._rate_span + 1 if self._rate_span >= 0 else -1
-        speed_span = self._speed_span + 1 if self._speed_span >= 0 else -1
+        # A chain past the limit (or none) stays as it is until the next real measurement.
+        rate_span = self._rate_span + 1 if 0 <= self._rate_span <= limit else self._rate_span
+        speed_span = self._speed_span + 1 if 0 <= self._speed_span <= limit else self._speed_span
         both = imu_real and enc_real
         beta = dt_s / (self.disturbance_time_constant_s + dt_s)
         self.learnt_rate = imu_real and 0 < rate_span <= limit

@@ -9,8 +9,11 @@ import numpy as np
 import pytest
 from lockstep_rig import RunResult, run_lockstep
 
+from firmware_py.control.config import ControlConfig
+from firmware_py.fixed.predictor import FixedSamplePredictor
+from firmware_py.predictor import SamplePredictor
 from firmware_py.safety import LifeState, SafetyConfig
-from firmware_py.signals import FAULT_ENCODER_TIMEOUT, FAULT_IMU_TIMEOUT
+from firmware_py.signals import FAULT_ENCODER_TIMEOUT, FAULT_IMU_TIMEOUT, Measurements
 
 DURATION_S = 2.6
 START_S = 1.5  # riding, accelerating towards 0.8 m/s
@@ -209,3 +212,37 @@ def test_rider_disable_while_riding_ramps_down_then_torque_off_at_standstill() -
     assert abs(run.speed_m_s[i]) < 0.05  # torque off only at standstill (plant truth)
     assert np.all(run.torque_nm[run.t_s > safe] == 0.0)
     assert np.max(np.abs(np.degrees(run.pitch_rad[:i]))) < 12.0
+
+
+@pytest.mark.parametrize("backend", ["float", "fixed"])
+def test_which_cycles_learn_the_disturbance(backend: str) -> None:
+    """d_ω from each real IMU sample, d_v from each cycle with both sensors real, each against
+    the prediction from the last real measurement: across a gap of predicted cycles at once,
+    not after a chain longer than ``max_learn_span_cycles`` (which then stays bounded), and
+    not after a wheel-rate Kalman correction."""
+    period_s = 0.002
+    cfg = ControlConfig()
+    p = (SamplePredictor if backend == "float" else FixedSamplePredictor)(cfg, period_s)
+    p.start(0.0, 0.0, 0.0)
+
+    def cycle(imu: bool, enc: bool, lost: bool = False) -> tuple[bool, bool]:
+        m = Measurements()
+        m.accel_z_m_s2 = 9.80665
+        p.fill(m, imu, enc, enc, period_s, lost, 0.0)
+        p.learn(0.0, 0.0, m.gyro_y_rad_s, 0.0, imu, enc, period_s)
+        return p.learnt_rate, p.learnt_speed
+
+    assert cycle(True, True) == (False, False)  # the first real one anchors both chains
+    assert cycle(True, True) == (True, True)
+    for _ in range(3):
+        assert cycle(False, True) == (False, False)  # IMU missing: predicted
+    assert cycle(True, True) == (True, True)  # learnt across the 3-cycle gap
+    limit = p.max_learn_span_cycles
+    for _ in range(limit + 50):
+        assert cycle(True, False) == (True, False)  # encoders missing: d_ω only
+    assert p._speed_span == limit + 1  # bounded, not counting on
+    assert cycle(True, True) == (True, False)  # past the limit: a new chain for d_v
+    assert cycle(True, True) == (True, True)
+    assert cycle(False, True, lost=True) == (False, False)  # the Kalman filter corrects
+    assert cycle(True, True) == (False, False)  # so no chain to learn from
+    assert cycle(True, True) == (True, True)

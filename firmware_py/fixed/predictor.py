@@ -380,8 +380,9 @@ class FixedSamplePredictor:
             self._hist_n += 1
         # Against the prediction from the last real measurement (SamplePredictor.learn).
         limit = self.max_learn_span_cycles
-        rate_span = self._rate_span + 1 if self._rate_span >= 0 else -1
-        speed_span = self._speed_span + 1 if self._speed_span >= 0 else -1
+        # A chain past the limit (or none) stays as it is until the next real measurement.
+        rate_span = self._rate_span + 1 if 0 <= self._rate_span <= limit else self._rate_span
+        speed_span = self._speed_span + 1 if 0 <= self._speed_span <= limit else self._speed_span
         both = imu_real and enc_real
         self.learnt_rate = imu_real and 0 < rate_span <= limit
         self.learnt_speed = both and 0 < speed_span <= limit
