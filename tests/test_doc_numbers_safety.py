@@ -1147,3 +1147,25 @@ def test_safety_disturbance_wander_is_the_data_file() -> None:
     hog = [r[2] for k in ("rr-encp-hog-1225", "rr-encp-hog-learn") for r in sets[k]]
     idle = [r[2] for k in ("rr-encp-idle-1225", "rr-encp-idle-learn") for r in sets[k]]
     assert [int(a) for a in aged] == [min(hog), max(hog), min(idle), max(idle)]
+
+
+def test_safety_realtime_speed_ratios_are_the_data_file() -> None:
+    """The real-time speed-bar means safety.md compares (learnt across gaps against 7ad6a94),
+    recomputed from every run's line of tools/realtime_speed_ratios.py's output."""
+    text = page("docs/safety.md")
+    name = grab(text, r"\[data/(realtime-speed-ratios-[\d-]+\.txt)\]")[0]
+    runs: dict[str, list[dict[str, float]]] = {}
+    for raw in (ROOT / "docs/data" / name).read_text(encoding="utf-8").splitlines():
+        m = re.match(r"(new|old) \S+: code \w+, .*?mm/s; (.*)$", raw)
+        if m:
+            runs.setdefault(m.group(1), []).append(
+                {c: float(v) for c, v in re.findall(r"([\w-]+) ([\d.]+)x", m.group(2))})
+    n_new, n_old = grab(text, r"In real time, (\d+) runs of the subset with the disturbance "
+                              r"learnt across gaps and (\d+) with it", 2)
+    assert (int(n_new), int(n_old)) == (len(runs["new"]), len(runs["old"]))
+    got = grab(text, r"loss 20 % at ([\d.]+)× against ([\d.]+)× on average, jitter 3 ms "
+                     r"([\d.]+)× against ([\d.]+)×, loss 5 % ([\d.]+)× against ([\d.]+)×", 6)
+    for i, case in enumerate(("loss-imu-20pct-riding", "jitter-imu-3ms-riding",
+                              "loss-imu-5pct-riding")):
+        for j, label in enumerate(("new", "old")):
+            printed(got[2 * i + j], float(np.mean([r[case] for r in runs[label]])))
