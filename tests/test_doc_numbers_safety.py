@@ -1156,7 +1156,7 @@ def test_safety_realtime_speed_ratios_are_the_data_file() -> None:
     name = grab(text, r"\[data/(realtime-speed-ratios-[\d-]+\.txt)\]")[0]
     runs: dict[str, list[dict[str, float]]] = {}
     for raw in (ROOT / "docs/data" / name).read_text(encoding="utf-8").splitlines():
-        m = re.match(r"(new|old) \S+: code \w+, .*?mm/s; (.*)$", raw)
+        m = re.match(r"(new|old|new1hog|old1hog) \S+: code \w+, .*?mm/s; (.*)$", raw)
         if m:
             runs.setdefault(m.group(1), []).append(
                 {c: float(v) for c, v in re.findall(r"([\w-]+) ([\d.]+)x", m.group(2))})
@@ -1165,7 +1165,17 @@ def test_safety_realtime_speed_ratios_are_the_data_file() -> None:
     assert (int(n_new), int(n_old)) == (len(runs["new"]), len(runs["old"]))
     got = grab(text, r"loss 20 % at ([\d.]+)× against ([\d.]+)× on average, jitter 3 ms "
                      r"([\d.]+)× against ([\d.]+)×, loss 5 % ([\d.]+)× against ([\d.]+)×", 6)
+    hog = grab(text, r"higher in all three: ([\d.]+)× against ([\d.]+)×, ([\d.]+)× against "
+                     r"([\d.]+)× and ([\d.]+)× against ([\d.]+)×", 6)
+    assert len(runs["new1hog"]) == len(runs["old1hog"]) == 5
     for i, case in enumerate(("loss-imu-20pct-riding", "jitter-imu-3ms-riding",
                               "loss-imu-5pct-riding")):
         for j, label in enumerate(("new", "old")):
             printed(got[2 * i + j], float(np.mean([r[case] for r in runs[label]])))
+            printed(hog[2 * i + j], float(np.mean([r[case] for r in runs[label + "1hog"]])))
+        assert float(hog[2 * i]) > float(hog[2 * i + 1])  # "higher in all three"
+    spread = grab(text, r"the highest and the lowest run of each set ([\d.]+)-([\d.]+)× apart", 2)
+    widths = [max(r[c] for r in runs[lb]) - min(r[c] for r in runs[lb]) for lb in ("new", "old")
+              for c in ("loss-imu-20pct-riding", "jitter-imu-3ms-riding", "loss-imu-5pct-riding")]
+    printed(spread[0], min(widths))
+    printed(spread[1], max(widths))
