@@ -1054,7 +1054,7 @@ def test_safety_encoder_loss_timing_table_is_the_data_file() -> None:
     raw = (ROOT / "docs/safety.md").read_text(encoding="utf-8")
     rows = re.findall(r"^\s*\| `(rr-[\w-]+)` \| \w+ \| \w+ \| (\d+) of (\d+) \| ([\d.]+) m/s "
                       r"\| (\d+) \| ([\d.]+) ms \| ([\d.]+)-([\d.]+) ms \|$", raw, flags=re.M)
-    assert len(rows) == len(sets) == 13
+    assert len(rows) == len(sets) == 15
     for key, passed, runs, speed, aged, p50, gap_lo, gap_hi in rows:
         got = sets[key]
         assert (int(passed), int(runs)) == (sum(r[0] for r in got), len(got)), key
@@ -1144,9 +1144,21 @@ def test_safety_disturbance_wander_is_the_data_file() -> None:
     sets = _encoder_loss_sets((ROOT / "docs/data" /
                                grab(text, r"\[data/(realtime-repeat-gap-encoders-permanent-"
                                           r"[\d-]+\.txt)\]")[0]).read_text(encoding="utf-8"))
-    hog = [r[2] for k in ("rr-encp-hog-1225", "rr-encp-hog-learn") for r in sets[k]]
-    idle = [r[2] for k in ("rr-encp-idle-1225", "rr-encp-idle-learn") for r in sets[k]]
+    hog = [r[2] for k in ("rr-encp-hog-1225", "rr-encp-hog-learn", "rr-encp-hog-again")
+           for r in sets[k]]
+    idle = [r[2] for k in ("rr-encp-idle-1225", "rr-encp-idle-learn", "rr-encp-idle-again")
+            for r in sets[k]]
     assert [int(a) for a in aged] == [min(hog), max(hog), min(idle), max(idle)]
+    # The four sets of the current float firmware (learnt across gaps): how many pass.
+    now_idle = sets["rr-encp-idle-learn"] + sets["rr-encp-idle-again"]
+    now_hog = sets["rr-encp-hog-learn"] + sets["rr-encp-hog-again"]
+    runs, passed, idle_pass, idle_runs, hog_pass, hog_runs = grab(
+        text, r"Over the (\d+) runs of this firmware, (\d+) pass: (\d+) of (\d+) idle, "
+              r"(\d+) of (\d+) beside the hog", 6)
+    assert (int(idle_pass), int(idle_runs)) == (sum(r[0] for r in now_idle), len(now_idle))
+    assert (int(hog_pass), int(hog_runs)) == (sum(r[0] for r in now_hog), len(now_hog))
+    assert (int(passed), int(runs)) == (int(idle_pass) + int(hog_pass),
+                                        int(idle_runs) + int(hog_runs))
 
 
 def test_safety_realtime_speed_ratios_are_the_data_file() -> None:
