@@ -239,7 +239,7 @@ class ControllerApp:
                               hw.imu.sample_age_s):
                 self.predicted_cycles += 1
                 status |= FAULT_PREDICTED
-            self.step.update(self.meas, safety.cmd_out, dt, out, imu_new)
+            self.step.update(self.meas, safety.cmd_out, dt, out, imu_new, hw.imu.superseded)
             fault = out.fault
             tl = out.torque_left_nm
             tr = out.torque_right_nm

@@ -46,6 +46,9 @@ def app_stats(app: ControllerApp) -> dict[str, Any]:
         "imu_rejected": int(app.imu.errors_total),
         "imu_rejections": app.imu.rejections(),
         "imu_timing": app.imu.timing(),
+        # Samples a newer one replaced before a cycle read them (informational; each still
+        # pulls the tilt filter, firmware_py/control/estimator.py).
+        "imu_superseded": int(app.imu.superseded_samples),
         "predicted_cycles": int(app.predicted_cycles),
         "implausible": {
             "imu": int(app.imu.implausible),

@@ -141,6 +141,7 @@ class ControllerHardware:
         self.left_new = left_new = left.encoder_seq != self._enc_seen_l
         self.right_new = right_new = right.encoder_seq != self._enc_seen_r
         if imu_new:
+            imu.mark_read()
             self._imu_seen = imu.sample_seq
             self.imu_cycle = cycle
             self._imu_time_s = now_s

@@ -52,7 +52,10 @@ since the last accepted one (over their measurement times, + ``pitch_rate_noise_
 dropped as ``implausible`` (a missing sample for the ride-through; after ``resync_after`` in a
 row the next is taken).
 Counter jumps are counted as ``missed_samples`` (informational). Remote frames on IMU IDs
-are counted in ``remote`` and ignored.
+are counted in ``remote`` and ignored. A sample replaced by a newer one before a cycle read it
+(``mark_read``) is ``superseded`` (informational: its values were real and are still used):
+``superseded`` (firmware_py.signals.SupersededSamples) holds how many and the mean of their
+specific force, for the tilt filter's pull (firmware_py/control/estimator.py).
 
 Real-time safe after construction: ``on_frame`` allocates nothing of ours.
 """
@@ -68,7 +71,7 @@ import can
 from etwrv_can.codec import Codec
 from etwrv_can.crc import crc8_sae_j1850
 from etwrv_can.ids import IMU_TX1_ID, IMU_TX2_ID, IMU_TX3_ID
-from firmware_py.signals import Measurements
+from firmware_py.signals import Measurements, SupersededSamples
 
 G_STANDARD = 9.80665
 RAD_PER_DEG = math.pi / 180.0
@@ -141,6 +144,7 @@ class ImuReader:
         self.abandoned = 0
         self.skewed = 0
         self.missed_samples = 0
+        self.superseded_samples = 0
         self.remote = 0
         self.frames_ok = 0
         # Samples being assembled, one slot per MSG_CNT mod ASSEMBLY_SLOTS.
@@ -150,6 +154,9 @@ class ImuReader:
         self._slot_first_s = [0.0] * n
         self._slot_rate = [[0.0, 0.0, 0.0] for _ in range(n)]  # yaw (z), roll (x), pitch (y)
         self._slot_acc = [[0.0, 0.0, 0.0] for _ in range(n)]  # ay, ax, az in m/s²
+        # Samples written but not yet read by a cycle, beyond the newest (see mark_read).
+        self.superseded = SupersededSamples()
+        self._read_seq = 0
         # Last accepted sample.
         self.sample_seq = 0
         self.sample_stamp_s = -math.inf
@@ -177,6 +184,10 @@ class ImuReader:
     def samples(self) -> int:
         """Same as ``sample_seq``: complete samples accepted so far."""
         return self.sample_seq
+
+    def mark_read(self) -> None:
+        """A cycle took the newest sample (and ``superseded``); a later sample starts anew."""
+        self._read_seq = self.sample_seq
 
     def rejections(self) -> dict[str, int]:
         """The sensor-error counters by name (for statistics; allocates, not for the hot path)."""
@@ -304,6 +315,15 @@ class ImuReader:
         acc = self._slot_acc[slot]
         self.pitch_rate_rad_s = rate[2]
         m = self._meas
+        sup = self.superseded
+        if self.sample_seq != self._read_seq:  # the sample in ``m`` never reached a cycle
+            n = sup.n + 1
+            sup.accel_x_m_s2 += (m.accel_x_m_s2 - sup.accel_x_m_s2) / n
+            sup.accel_z_m_s2 += (m.accel_z_m_s2 - sup.accel_z_m_s2) / n
+            sup.n = n
+            self.superseded_samples += 1
+        else:
+            sup.n = 0
         m.gyro_z_rad_s = rate[0]
         m.gyro_x_rad_s = rate[1]
         m.gyro_y_rad_s = rate[2]

@@ -93,6 +93,21 @@ class Measurements:
         )
 
 
+class SupersededSamples:
+    """IMU samples a newer one replaced before any cycle read them (two or more complete in
+    one period: a late cycle, or jitter on the bus): how many, and the mean of their specific
+    force (x, z; m/s², ISO 8855 sensor axes). The tilt filter gives each its accelerometer
+    pull, so that no real sample's pull is lost (firmware_py/control/estimator.py). Filled by
+    firmware_py.imu_reader.ImuReader, read by the control step; ``n`` = 0: none."""
+
+    __slots__ = ("accel_x_m_s2", "accel_z_m_s2", "n")
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.accel_x_m_s2 = 0.0
+        self.accel_z_m_s2 = 0.0
+
+
 class Commands:
     """The rider's commands."""
 

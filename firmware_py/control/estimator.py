@@ -26,7 +26,13 @@ from __future__ import annotations
 import math
 
 from firmware_py.control.config import ControlConfig
-from firmware_py.signals import Measurements
+from firmware_py.signals import Measurements, SupersededSamples
+
+# Superseded samples pulled (firmware_py.signals.SupersededSamples): up to two, what jitter
+# within a period and a cycle up to two periods late leave. More is a stall's backlog, after
+# which the derivative filters stepped once for many samples and this cycle's corrections are
+# not those of the samples' own times: then only the newest pulls, as one sample.
+MAX_SUPERSEDED_PULL = 2
 
 
 class StateEstimator:
@@ -50,11 +56,15 @@ class StateEstimator:
         self._last_speed = 0.0
         self._last_rate = 0.0
 
-    def update(self, m: Measurements, dt_s: float, accel_valid: bool = True) -> None:
+    def update(self, m: Measurements, dt_s: float, accel_valid: bool = True,
+               superseded: SupersededSamples | None = None) -> None:
         """Advance the estimate by one sample (inputs already checked finite).
 
         ``accel_valid`` False (a predicted IMU sample, firmware_py/predictor.py): the tilt
-        is the integrated gyro alone, the accelerometer does not pull it."""
+        is the integrated gyro alone, the accelerometer does not pull it. ``superseded``
+        (with ``accel_valid``): real samples that arrived since the last cycle before this
+        one; each pulls as one sample, with its mean specific force and this cycle's
+        corrections."""
         c = self.cfg
         r = c.wheel_radius_m
         rate = m.gyro_y_rad_s
@@ -86,7 +96,15 @@ class StateEstimator:
         # Complementary filter: gyro integration, accelerometer pull with time constant tau.
         k = fdt / (c.tilt_time_constant_s + fdt) if accel_valid else 0.0
         th_pred = th + rate * dt_s
-        self.pitch_rad = th_pred + k * (th_acc - th_pred)
+        pull = k * (th_acc - th_pred)
+        if accel_valid and superseded is not None and 0 < superseded.n <= MAX_SUPERSEDED_PULL:
+            # Every real sample's pull, not only the newest's: summed over consecutive samples
+            # θ_acc's error (the chassis's real acceleration) cancels, and a dropped term
+            # would leave a slow pitch error (docs/safety.md, "Speed tracking under IMU loss").
+            fx = superseded.accel_x_m_s2 - (a * co + h * wdot - xm * rate * rate)
+            fz = superseded.accel_z_m_s2 - (a * s - h * rate * rate - xm * wdot)
+            pull += superseded.n * k * (math.atan2(-fx, fz) - th_pred)
+        self.pitch_rad = th_pred + pull
         self.pitch_rate_rad_s = rate
         self.speed_m_s = speed
         th = self.pitch_rad

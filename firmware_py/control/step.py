@@ -32,6 +32,7 @@ from firmware_py.signals import (
     FAULT_SATURATED,
     Commands,
     Measurements,
+    SupersededSamples,
     TorqueOutput,
 )
 
@@ -161,9 +162,10 @@ class ControlStep:
         out.fault = fault
 
     def update(self, meas: Measurements, cmd: Commands, dt_s: float, out: TorqueOutput,
-               accel_valid: bool = True) -> None:
+               accel_valid: bool = True, superseded: SupersededSamples | None = None) -> None:
         """One control cycle; fills `out` (finite, within ±torque_limit_nm, fault bits).
-        ``accel_valid`` False: the IMU sample is a prediction (no accelerometer pull)."""
+        ``accel_valid`` False: the IMU sample is a prediction (no accelerometer pull).
+        ``superseded``: real samples this one replaced unread (their pull is applied too)."""
         if not (
             meas.all_finite()
             and math.isfinite(cmd.speed_cmd_m_s)
@@ -176,7 +178,7 @@ class ControlStep:
             return
         c = self.config
         est = self.estimator
-        est.update(meas, dt_s, accel_valid)
+        est.update(meas, dt_s, accel_valid, superseded)
         self.cycles += 1
         if self.fallen or abs(est.pitch_rad) > c.fall_limit_rad:
             self.fallen = True

@@ -10,6 +10,7 @@ handled exactly as in the float estimator.
 from __future__ import annotations
 
 from firmware_py.control.config import ControlConfig
+from firmware_py.control.estimator import MAX_SUPERSEDED_PULL
 from firmware_py.fixed.qmath import (
     FRAC24,
     ONE24,
@@ -60,9 +61,14 @@ class FixedStateEstimator:
         self._last_rate = 0
 
     def update(self, gyro_x: int, gyro_y: int, gyro_z: int, accel_x: int, accel_z: int,
-               left_rate: int, right_rate: int, dt: int, accel_valid: bool = True) -> None:
+               left_rate: int, right_rate: int, dt: int, accel_valid: bool = True,
+               superseded_n: int = 0, superseded_accel_x: int = 0,
+               superseded_accel_z: int = 0) -> None:
         """Advance by one sample; every argument in Q8.24 (rad/s, m/s², s), dt > 0.
-        ``accel_valid`` False: the accelerometer does not pull the tilt (float twin)."""
+        ``accel_valid`` False: the accelerometer does not pull the tilt (float twin).
+        ``superseded_n`` > 0: that many real samples arrived before this one unread, with
+        that mean specific force; each pulls as one sample, up to MAX_SUPERSEDED_PULL
+        (float twin)."""
         rate = gyro_y
         speed = add(mul24(add(left_rate, right_rate), self.half_radius), mul24(rate, self.radius))
         if not self.initialised:
@@ -91,7 +97,14 @@ class FixedStateEstimator:
         th_acc = atan2_24(-fx, fz)
         k = div(fdt, add(self.tau_tilt, fdt), FRAC24) if accel_valid else 0
         th_pred = add(th, mul24(rate, dt))
-        self.pitch = add(th_pred, mul24(sub(th_acc, th_pred), k))
+        pull = mul24(sub(th_acc, th_pred), k)
+        if accel_valid and 0 < superseded_n <= MAX_SUPERSEDED_PULL:
+            fxs = sub(superseded_accel_x, sub(add(mul24(a, co), mul24(wdot, self.mount_z)),
+                                              mul24(rate_sq, self.mount_x)))
+            fzs = sub(superseded_accel_z, sub(sub(mul24(a, s), mul24(rate_sq, self.mount_z)),
+                                              mul24(wdot, self.mount_x)))
+            pull = add(pull, mul24(sub(atan2_24(-fxs, fzs), th_pred), k * superseded_n))
+        self.pitch = add(th_pred, pull)
         self.pitch_rate = rate
         self.speed = speed
         th = self.pitch

@@ -37,6 +37,7 @@ from firmware_py.signals import (
     FAULT_SATURATED,
     Commands,
     Measurements,
+    SupersededSamples,
     TorqueOutput,
 )
 
@@ -159,11 +160,18 @@ class FixedControlStep:
         self.fallen = False
         self.cycles = 0
 
-    def _estimate(self, m: Measurements, dt: int, accel_valid: bool = True) -> None:
+    def _estimate(self, m: Measurements, dt: int, accel_valid: bool = True,
+                  superseded: SupersededSamples | None = None) -> None:
+        n = sx = sz = 0
+        if superseded is not None and accel_valid and superseded.n:
+            n = superseded.n  # the estimator pulls up to MAX_SUPERSEDED_PULL of them
+            sx = _q24(superseded.accel_x_m_s2)
+            sz = _q24(superseded.accel_z_m_s2)
         self.estimator.update(
             _q24(m.gyro_x_rad_s), _q24(m.gyro_y_rad_s), _q24(m.gyro_z_rad_s),
             _q24(m.accel_x_m_s2), _q24(m.accel_z_m_s2),
             _q24(m.left_rel_rate_rad_s), _q24(m.right_rel_rate_rad_s), dt, accel_valid,
+            n, sx, sz,
         )
 
     def observe(self, meas: Measurements, dt_s: float) -> None:
@@ -212,9 +220,10 @@ class FixedControlStep:
         out.fault = fault
 
     def update(self, meas: Measurements, cmd: Commands, dt_s: float, out: TorqueOutput,
-               accel_valid: bool = True) -> None:
+               accel_valid: bool = True, superseded: SupersededSamples | None = None) -> None:
         """One control cycle; fills `out` (finite, within ±torque_limit_nm, fault bits).
-        ``accel_valid`` False: the IMU sample is a prediction (no accelerometer pull)."""
+        ``accel_valid`` False: the IMU sample is a prediction (no accelerometer pull).
+        ``superseded``: real samples this one replaced unread (their pull is applied too)."""
         isf = math.isfinite
         if not (meas.all_finite() and isf(cmd.speed_cmd_m_s) and isf(cmd.yaw_ref_rad)
                 and isf(dt_s) and dt_s > 0.0):
@@ -227,7 +236,7 @@ class FixedControlStep:
             self._zero(out, self.fault)
             return
         est = self.estimator
-        self._estimate(meas, dt, accel_valid)
+        self._estimate(meas, dt, accel_valid, superseded)
         self.cycles += 1
         pitch = est.pitch
         if self.fallen or pitch > self.fall_limit or pitch < -self.fall_limit:
