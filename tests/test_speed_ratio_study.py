@@ -161,3 +161,40 @@ def test_the_committed_residual_is_what_the_code_gives(study) -> None:  # type: 
                                                      rel=1e-9), (
         "the residual data is stale; re-run `python tools/speed_ratio_study.py residual "
         "--seeds 3-18`")
+
+
+def test_the_superseded_samples_figures_the_page_quotes() -> None:
+    """The jitter rows before and after superseded samples got their pull back (64f8658): the
+    study at f516266 against the committed one, as docs/safety.md quotes them."""
+    page = re.sub(r"\s+", " ", (ROOT / "docs" / "safety.md").read_text())
+    data = ROOT / "docs" / "data"
+    old = {r["case"]: r for r in json.loads(
+        (data / "speed-ratio-study-f516266.json").read_text())["rows"]}
+    new = {r["case"]: r for r in json.loads(DATA.read_text())["rows"]}
+    assert json.loads((data / "speed-ratio-study-f516266.json").read_text())[
+        "commit"].startswith("f516266")
+    ride, still = "jitter 3 ms", "standing: jitter 3 ms"
+    m = re.search(r"3 ms of jitter read ([\d.]+)× riding and ([\d.]+)× standing pooled \((\d+) "
+                  r"and (\d+) seeds of 16 over 1\.5×\), now ([\d.]+)× and ([\d.]+)× \((\d+) and "
+                  r"(\d+)\)", page)
+    assert m, "docs/safety.md no longer compares the jitter rows with the f516266 study"
+    want = [round(old[ride]["pooled_ratio"], 2), round(old[still]["pooled_ratio"], 2),
+            old[ride]["seeds_over_1_5"], old[still]["seeds_over_1_5"],
+            round(new[ride]["pooled_ratio"], 2), round(new[still]["pooled_ratio"], 2),
+            new[ride]["seeds_over_1_5"], new[still]["seeds_over_1_5"]]
+    assert [float(x) for x in m.groups()] == want
+    m = re.search(r"the low-frequency pull fell from ([\d.]+) to ([\d.]+) mrad riding and from "
+                  r"([\d.]+) to ([\d.]+) mrad standing", page)
+    assert m
+    assert [float(x) for x in m.groups()] == [
+        round(old[ride]["pull_lf_mrad"], 3), round(new[ride]["pull_lf_mrad"], 3),
+        round(old[still]["pull_lf_mrad"], 3), round(new[still]["pull_lf_mrad"], 3)]
+    # tests/test_superseded_samples.py runs seeds 3-6 of the standing case, with and without.
+    m = re.search(r"seeds 3-6: ([\d.]+) against ([\d.]+) mm/s without the superseded", page)
+    assert m
+    assert [float(x) for x in m.groups()] == [
+        round(sum(new[still]["speed_rms_mm_s"][:4]) / 4, 2),
+        round(sum(old[still]["speed_rms_mm_s"][:4]) / 4, 2)]
+    for case in old:
+        if "jitter 3" not in case:  # no sample is superseded without jitter in lockstep
+            assert old[case]["speed_rms_mm_s"] == new[case]["speed_rms_mm_s"], case
