@@ -239,7 +239,12 @@ class ControllerApp:
                               hw.imu.sample_age_s):
                 self.predicted_cycles += 1
                 status |= FAULT_PREDICTED
-            self.step.update(self.meas, safety.cmd_out, dt, out, imu_new, hw.imu.superseded)
+            # Superseded IMU samples pull the tilt filter only beside both encoders: their pull
+            # restores the cancellation of the accelerometer's error against the measured
+            # wheel acceleration; without it (the encoders lost: the model's acceleration in
+            # the correction) the extra pull raised the held speed (docs/safety.md).
+            superseded = hw.imu.superseded if left_new and right_new else None
+            self.step.update(self.meas, safety.cmd_out, dt, out, imu_new, superseded)
             fault = out.fault
             tl = out.torque_left_nm
             tr = out.torque_right_nm

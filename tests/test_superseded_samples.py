@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -128,3 +129,32 @@ def test_jitter_costs_less_speed_when_every_sample_pulls(monkeypatch: pytest.Mon
     without, superseded_without = _jitter_runs(False, monkeypatch)
     assert superseded == superseded_without > 100  # the jitter does supersede samples
     assert math.isfinite(with_pull) and with_pull < 0.95 * without
+
+
+@pytest.mark.skipif(os.environ.get("ETWRV_EXPECT_NATIVE") == "1",
+                    reason="spies on StateEstimator.update, which a compiled class does not "
+                           "allow; the rule is firmware_py/app.py's, never compiled")
+def test_superseded_samples_pull_only_beside_both_encoders(monkeypatch: pytest.MonkeyPatch
+                                                           ) -> None:
+    """With the encoders lost the correction's acceleration is the model's, and the extra pull
+    raised the held speed (tools/disturbance_wander.py, docs/safety.md): from the loss on, no
+    cycle hands the estimator a superseded sample; before it, the jitter's do."""
+    offered: list[tuple[float, int]] = []
+    original = StateEstimator.update
+
+    def spy(self: StateEstimator, m: Measurements, dt_s: float, accel_valid: bool = True,
+            superseded: SupersededSamples | None = None) -> None:
+        offered.append((clock[0], 0 if superseded is None else superseded.n))
+        original(self, m, dt_s, accel_valid, superseded)
+
+    clock = [0.0]
+
+    def on_cycle(emu, ctrl) -> None:  # type: ignore[no-untyped-def]
+        clock[0] = emu.sim.t_s
+
+    monkeypatch.setattr(StateEstimator, "update", spy)
+    run_lockstep(faults=("jitter:target=imu,start_s=0.5,duration_s=20,magnitude=3,seed=1",
+                         "gap:target=encoders,start_s=3.0"), duration_s=5.0, on_cycle=on_cycle)
+    before = [n for t, n in offered if 0.6 < t < 2.9]
+    after = [n for t, n in offered if t > 3.1]
+    assert sum(n > 0 for n in before) > 20 and after and not any(after)
