@@ -97,7 +97,8 @@ class SupersededSamples:
     """IMU samples a newer one replaced before any cycle read them (two or more complete in
     one period: a late cycle, or jitter on the bus): how many, and the mean of their specific
     force (x, z; m/s², ISO 8855 sensor axes). The tilt filter gives each its accelerometer
-    pull, so that no real sample's pull is lost (firmware_py/control/estimator.py). Filled by
+    pull, so that no real sample's pull is lost (firmware_py/control/estimator.py), on a cycle
+    with both encoders real (firmware_py/app.py says why). Filled by
     firmware_py.imu_reader.ImuReader, read by the control step; ``n`` = 0: none."""
 
     __slots__ = ("accel_x_m_s2", "accel_z_m_s2", "n")

@@ -1191,3 +1191,32 @@ def test_safety_realtime_speed_ratios_are_the_data_file() -> None:
               for c in ("loss-imu-20pct-riding", "jitter-imu-3ms-riding", "loss-imu-5pct-riding")]
     printed(spread[0], min(widths))
     printed(spread[1], max(widths))
+
+
+def test_safety_superseded_hold_is_the_data_file() -> None:
+    """The held speed with 3 ms of IMU jitter and the encoders lost: without the superseded
+    samples' pull, with it on every cycle, with it beside both encoders only (safety.md's
+    means and counts over the bound, from every line of the three runs)."""
+    text = page("docs/safety.md")
+    name = grab(text, r"\[data/(disturbance-wander-superseded-[\d-]+\.txt)\]")[0]
+    line = re.compile(r"(.+?), seed \d+: d_v at 3 s [-+\d.]+ m/s\^2, std [\d.]+; "
+                      r"held speed ([\d.]+) m/s")
+    runs: list[dict[str, list[float]]] = []
+    commits: list[str] = []
+    for raw in (ROOT / "docs/data" / name).read_text(encoding="utf-8").splitlines():
+        if raw.startswith("# "):
+            runs.append({})
+            commits.append(grab(raw, r"\(commit (\w+) of the working directory\)")[0])
+        elif (m := line.match(raw)) is not None:
+            runs[-1].setdefault(m.group(1), []).append(float(m.group(2)))
+    assert commits[:2] == ["f516266", "64f8658"] and len(runs) == 3
+    assert all(len(r[k]) == 18 for r in runs for k in r)
+    got = grab(text, r"the held speed was ([\d.]+) m/s on average \((\d+) of 18 seeds over the "
+                     r"0\.10 m/s hold bound\) without the pull, ([\d.]+) m/s \((\d+) of 18\) "
+                     r"with it on every cycle, and ([\d.]+) m/s \((\d+) of 18\) with the rule", 6)
+    for i, run in enumerate(runs):
+        held = run["3 ms jitter"]
+        printed(got[2 * i], float(np.mean(held)))
+        assert int(got[2 * i + 1]) == sum(h > 0.10 for h in held)
+    for kind in ("20 % of samples lost", "5 % of frames lost"):  # "the loss rows are the same"
+        assert runs[0][kind] == runs[1][kind] == runs[2][kind]
