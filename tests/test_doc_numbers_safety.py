@@ -1054,7 +1054,7 @@ def test_safety_encoder_loss_timing_table_is_the_data_file() -> None:
     raw = (ROOT / "docs/safety.md").read_text(encoding="utf-8")
     rows = re.findall(r"^\s*\| `(rr-[\w-]+)` \| \w+ \| \w+ \| (\d+) of (\d+) \| ([\d.]+) m/s "
                       r"\| (\d+) \| ([\d.]+) ms \| ([\d.]+)-([\d.]+) ms \|$", raw, flags=re.M)
-    assert len(rows) == len(sets) == 15
+    assert len(rows) == len(sets) == 16
     for key, passed, runs, speed, aged, p50, gap_lo, gap_hi in rows:
         got = sets[key]
         assert (int(passed), int(runs)) == (sum(r[0] for r in got), len(got)), key
