@@ -242,8 +242,10 @@ class ControllerApp:
             # Superseded IMU samples pull the tilt filter only beside both encoders: their pull
             # restores the cancellation of the accelerometer's error against the measured
             # wheel acceleration; without it (the encoders lost: the model's acceleration in
-            # the correction) the extra pull raised the held speed (docs/safety.md).
-            superseded = hw.imu.superseded if left_new and right_new else None
+            # the correction) the extra pull raised the held speed (docs/safety.md). Only
+            # when the cycle's IMU sample and both wheels passed the agreement check.
+            superseded = (hw.imu.superseded if predictor.imu_used and predictor.encoders_used
+                          else None)
             self.step.update(self.meas, safety.cmd_out, dt, out, imu_new, superseded)
             fault = out.fault
             tl = out.torque_left_nm

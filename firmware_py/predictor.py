@@ -187,6 +187,16 @@ class SamplePredictor:
         self._enc_used = False
         self.agreement.reset()
 
+    @property
+    def imu_used(self) -> bool:
+        """This cycle's IMU sample was new and passed the agreement check (set by ``fill``)."""
+        return self._imu_used
+
+    @property
+    def encoders_used(self) -> bool:
+        """Both encoders' estimates were new and passed the agreement check (``fill``)."""
+        return self._enc_used
+
     def start(self, pitch_rad: float, pitch_rate_rad_s: float, speed_m_s: float) -> None:
         """Take the estimator's state as the starting point (at release)."""
         self.pitch_rad = pitch_rad

@@ -158,3 +158,37 @@ def test_superseded_samples_pull_only_beside_both_encoders(monkeypatch: pytest.M
     before = [n for t, n in offered if 0.6 < t < 2.9]
     after = [n for t, n in offered if t > 3.1]
     assert sum(n > 0 for n in before) > 20 and after and not any(after)
+
+
+@pytest.mark.skipif(os.environ.get("ETWRV_EXPECT_NATIVE") == "1",
+                    reason="spies on StateEstimator.update, which a compiled class does not "
+                           "allow; the rule is firmware_py/app.py's, never compiled")
+def test_no_superseded_pull_when_the_agreement_check_drops_the_imu(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A cycle whose IMU sample the wheel/IMU agreement check dropped is a predicted cycle: the
+    samples it superseded are from the same stream and pull nothing either."""
+    from firmware_py import agreement
+    offered: list[tuple[float, int]] = []
+    original = StateEstimator.update
+    check = agreement.AgreementCheck.check
+    clock = [0.0]
+
+    def spy(self: StateEstimator, m: Measurements, dt_s: float, accel_valid: bool = True,
+            superseded: SupersededSamples | None = None) -> None:
+        offered.append((clock[0], 0 if superseded is None else superseded.n))
+        original(self, m, dt_s, accel_valid, superseded)
+
+    def dropping(self, m, imu_new, left_new, right_new, pitch_rad, clock_s):  # type: ignore[no-untyped-def]
+        drop = check(self, m, imu_new, left_new, right_new, pitch_rad, clock_s)
+        return drop | agreement.DROP_IMU if 1.5 < clock[0] < 2.0 else drop
+
+    def on_cycle(emu, ctrl) -> None:  # type: ignore[no-untyped-def]
+        clock[0] = emu.sim.t_s
+
+    monkeypatch.setattr(StateEstimator, "update", spy)
+    monkeypatch.setattr(agreement.AgreementCheck, "check", dropping)
+    run_lockstep(faults=("jitter:target=imu,start_s=0.5,duration_s=20,magnitude=3,seed=1",),
+                 duration_s=2.5, on_cycle=on_cycle)
+    before = [n for t, n in offered if 0.6 < t < 1.45]
+    during = [n for t, n in offered if 1.55 < t < 1.95]
+    assert sum(n > 0 for n in before) > 10 and during and not any(during)

@@ -171,6 +171,16 @@ class FixedSamplePredictor:
         """The learnt disturbance on the axle acceleration."""
         return self.dist_speed * _INV24
 
+    @property
+    def imu_used(self) -> bool:
+        """This cycle's IMU sample was new and passed the agreement check (set by ``fill``)."""
+        return self._imu_used
+
+    @property
+    def encoders_used(self) -> bool:
+        """Both encoders' estimates were new and passed the agreement check (``fill``)."""
+        return self._enc_used
+
     def reset(self) -> None:
         """Forget the state and the learnt disturbance."""
         self.pitch = 0
