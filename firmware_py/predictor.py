@@ -183,19 +183,9 @@ class SamplePredictor:
         self.carried_cycles = 0  # this cycle's sample: carried over so many cycles
         self._hist_n = 0
         self._clock_s = 0.0  # sum of the cycles' dt (the agreement check's time)
-        self._imu_used = False  # this cycle's measurements after the agreement check
-        self._enc_used = False
+        self.imu_used = False  # this cycle: new and passed the agreement check (fill)
+        self.encoders_used = False
         self.agreement.reset()
-
-    @property
-    def imu_used(self) -> bool:
-        """This cycle's IMU sample was new and passed the agreement check (set by ``fill``)."""
-        return self._imu_used
-
-    @property
-    def encoders_used(self) -> bool:
-        """Both encoders' estimates were new and passed the agreement check (``fill``)."""
-        return self._enc_used
 
     def start(self, pitch_rad: float, pitch_rate_rad_s: float, speed_m_s: float) -> None:
         """Take the estimator's state as the starting point (at release)."""
@@ -225,8 +215,8 @@ class SamplePredictor:
             imu_new = imu_new and not drop & DROP_IMU
             left_new = left_new and not drop & DROP_LEFT
             right_new = right_new and not drop & DROP_RIGHT
-        self._imu_used = imu_new
-        self._enc_used = left_new and right_new
+        self.imu_used = imu_new
+        self.encoders_used = left_new and right_new
         self.carried = False
         self.carried_cycles = 0
         if imu_new and imu_sample_age_s >= 0.5 * self.period_s:
@@ -355,8 +345,8 @@ class SamplePredictor:
         residual against the prediction from the last real measurement updates the
         disturbance, low-pass (module docstring); without it the filter keeps its own state.
         A measurement the agreement check dropped this cycle counts as not real."""
-        imu_real = imu_real and self._imu_used
-        enc_real = enc_real and self._enc_used
+        imu_real = imu_real and self.imu_used
+        enc_real = enc_real and self.encoders_used
         size = self.history_cycles
         i = self._hist_i
         self._hist_pitch[i] = pitch_rad

@@ -171,16 +171,6 @@ class FixedSamplePredictor:
         """The learnt disturbance on the axle acceleration."""
         return self.dist_speed * _INV24
 
-    @property
-    def imu_used(self) -> bool:
-        """This cycle's IMU sample was new and passed the agreement check (set by ``fill``)."""
-        return self._imu_used
-
-    @property
-    def encoders_used(self) -> bool:
-        """Both encoders' estimates were new and passed the agreement check (``fill``)."""
-        return self._enc_used
-
     def reset(self) -> None:
         """Forget the state and the learnt disturbance."""
         self.pitch = 0
@@ -211,8 +201,8 @@ class FixedSamplePredictor:
         self.carried_samples = 0
         self.carried_cycles = 0  # this cycle's sample: carried over so many cycles
         self._hist_n = 0
-        self._imu_used = False
-        self._enc_used = False
+        self.imu_used = False  # this cycle: new and passed the agreement check (fill)
+        self.encoders_used = False
         self.agreement.reset()
 
     def start(self, pitch_rad: float, pitch_rate_rad_s: float, speed_m_s: float) -> None:
@@ -243,8 +233,8 @@ class FixedSamplePredictor:
             imu_new = imu_new and not drop & DROP_IMU
             left_new = left_new and not drop & DROP_LEFT
             right_new = right_new and not drop & DROP_RIGHT
-        self._imu_used = imu_new
-        self._enc_used = left_new and right_new
+        self.imu_used = imu_new
+        self.encoders_used = left_new and right_new
         self.carried = False
         self.carried_cycles = 0
         if imu_new:
@@ -376,8 +366,8 @@ class FixedSamplePredictor:
         """After the step (SamplePredictor.learn): the step's estimate becomes the state while
         the IMU is real; its residual against the prediction from the last real measurement
         updates the disturbance (d_v: with both sensors real)."""
-        imu_real = imu_real and self._imu_used
-        enc_real = enc_real and self._enc_used
+        imu_real = imu_real and self.imu_used
+        enc_real = enc_real and self.encoders_used
         u = _q(torque_nm, _SCALE16)
         th = _q(pitch_rad, _SCALE24)
         size = self.history_cycles
