@@ -76,6 +76,7 @@ class ControllerHardware:
         self._enc_time_r_s = 0.0
         self.imu_cycle = 0  # the cycle that took the newest IMU sample
         self.sample_mono_s = math.nan  # arrival (monotonic) of the newest IMU sample
+        self._imu_frame_mono_s = math.nan  # of the newest IMU frame
         # Diagnostic counters already reported.
         self._timing_seen = 0
         self._implausible_seen = 0
@@ -109,6 +110,7 @@ class ControllerHardware:
         aid = msg.arbitration_id
         if aid in IMU_IDS:
             self.imu.on_frame(msg, now_s)
+            self._imu_frame_mono_s = mono_s
             if self.imu.sample_seq != self._imu_seen:
                 self.sample_mono_s = mono_s
         elif aid == RIDER_CMD_ID:
@@ -137,6 +139,8 @@ class ControllerHardware:
         """Take this cycle's sample: new-sample flags, ages (``lost``: the emulator is gone in
         lockstep, every age infinite), the drives' watchdogs and bring-up, diagnostic bits."""
         imu, left, right = self.imu, self.left, self.right
+        if imu.sample_seq == self._imu_seen and imu.take_partial(now_s):
+            self.sample_mono_s = self._imu_frame_mono_s  # its newest frame, near enough
         self.imu_new = imu_new = imu.sample_seq != self._imu_seen
         self.left_new = left_new = left.encoder_seq != self._enc_seen_l
         self.right_new = right_new = right.encoder_seq != self._enc_seen_r

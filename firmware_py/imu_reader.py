@@ -57,6 +57,14 @@ are counted in ``remote`` and ignored. A sample replaced by a newer one before a
 ``superseded`` (firmware_py.signals.SupersededSamples) holds how many and the mean of their
 specific force, for the tilt filter's pull (firmware_py/control/estimator.py).
 
+Partial samples: a cycle that finds no complete sample since its last read (at its deadline)
+takes, with ``take_partial``, the newest sample within ``counter_window_s`` that has TX2 and
+TX3 and lacks only TX1: the pitch rate, the x and z specific force and the roll rate are real,
+the yaw rate and the y specific force are the last sample's (``partial_samples``,
+informational; lost frames are not sensor errors). A TX1 of it that arrives afterwards counts
+``late``. With frames lost independently, the tilt filter then misses a sample only when TX2
+or TX3 is lost.
+
 Real-time safe after construction: ``on_frame`` allocates nothing of ours.
 """
 
@@ -145,6 +153,10 @@ class ImuReader:
         self.skewed = 0
         self.missed_samples = 0
         self.superseded_samples = 0
+        self.partial_samples = 0
+        self._partial_cnt = -1  # MSG_CNT of the last sample if take_partial took it
+        self._tx1_rate_rad_s = 0.0  # the last sample's TX1 values (a partial one's)
+        self._tx1_acc_m_s2 = 0.0
         self.remote = 0
         self.frames_ok = 0
         # Samples being assembled, one slot per MSG_CNT mod ASSEMBLY_SLOTS.
@@ -152,6 +164,7 @@ class ImuReader:
         self._slot_cnt = [-1] * n
         self._slot_have = [0] * n
         self._slot_first_s = [0.0] * n
+        self._slot_last_s = [0.0] * n  # arrival of the newest frame (take_partial's age)
         self._slot_rate = [[0.0, 0.0, 0.0] for _ in range(n)]  # yaw (z), roll (x), pitch (y)
         self._slot_acc = [[0.0, 0.0, 0.0] for _ in range(n)]  # ay, ax, az in m/s²
         # Samples written but not yet read by a cycle, beyond the newest (see mark_read).
@@ -261,7 +274,10 @@ class ImuReader:
         if last >= 0:
             ahead = (cnt - last) & 0xF
             if ahead == 0:
-                self.repeated_counter += 1  # frozen sensor: never a new sample
+                if cnt == self._partial_cnt and index == 0:
+                    self.late += 1  # the TX1 a partial sample was taken without
+                else:
+                    self.repeated_counter += 1  # frozen sensor: never a new sample
                 return
             if ahead >= 8 and now_s - self.sample_stamp_s < self.counter_window_s:
                 self.late += 1  # older than the newest sample: the newest wins
@@ -281,10 +297,52 @@ class ImuReader:
         have |= bit
         self._slot_rate[slot][index] = rate_deg_s * RAD_PER_DEG
         self._slot_acc[slot][index] = acc_g * G_STANDARD
+        self._slot_last_s[slot] = arrival_s
         if have != 0b111:
             self._slot_have[slot] = have
             return
         self._slot_have[slot] = 0
+        self._accept(slot, cnt, now_s, arrival_s, False)
+
+    def take_partial(self, now_s: float) -> bool:
+        """No complete sample since the last read (a cycle at its deadline): take the newest
+        sample that has TX2 and TX3 and lacks only TX1 (pitch rate, x and z specific force
+        and roll rate are real; yaw rate and y specific force are the last sample's), as a
+        sample counted ``partial_samples``. True when one was taken. A later TX1 of it counts
+        ``late``. Lockstep and real time alike: at 5 % frame loss a whole sample is lost with
+        1 - 0.95³ = 14 %, the pitch channel's frames (TX2 and TX3) with 10 %."""
+        if self.sample_seq == 0 or self.sample_seq != self._read_seq:
+            return False
+        best = -1
+        best_ahead = 0
+        last = self.last_counter
+        slot = 0
+        while slot < ASSEMBLY_SLOTS:
+            if (self._slot_have[slot] == 0b110
+                    and now_s - self._slot_first_s[slot] < self.counter_window_s):
+                ahead = (self._slot_cnt[slot] - last) & 0xF
+                if 0 < ahead < 8 and ahead > best_ahead:
+                    best = slot
+                    best_ahead = ahead
+            slot += 1
+        if best < 0:
+            return False
+        self._slot_have[best] = 0
+        self._slot_rate[best][0] = self._tx1_rate_rad_s
+        self._slot_acc[best][0] = self._tx1_acc_m_s2
+        seq = self.sample_seq
+        self._accept(best, self._slot_cnt[best], now_s, self._slot_last_s[best], True)
+        if self.sample_seq == seq:
+            return False
+        self.partial_samples += 1
+        self._partial_cnt = self.last_counter
+        return True
+
+    def _accept(self, slot: int, cnt: int, now_s: float, arrival_s: float,
+                partial: bool) -> None:
+        """A sample assembled in ``slot`` (``partial``: without TX1, take_partial): the
+        plausibility check, its age, then ``Measurements``."""
+        last = self.last_counter
         rate = self._slot_rate[slot]
         meas_s = self._measurement_time(0 if last < 0 else (cnt - last) & 0xF, arrival_s)
         if self.sample_seq and self._implausible_run < self.resync_after:
@@ -299,11 +357,12 @@ class ImuReader:
                 self._implausible_run += 1
                 return
         self._implausible_run = 0
-        if now_s - self._slot_first_s[slot] > self.max_skew_s:
+        if not partial and now_s - self._slot_first_s[slot] > self.max_skew_s:
             self.skewed += 1  # late frames, values still of one sample: used
         if last >= 0:
             self.missed_samples += (cnt - last - 1) & 0xF
         self.last_counter = cnt
+        self._partial_cnt = -1
         age = now_s - meas_s
         self.sample_time_s = meas_s
         if age > self.max_age_s:
@@ -324,6 +383,8 @@ class ImuReader:
             self.superseded_samples += 1
         else:
             sup.n = 0
+        self._tx1_rate_rad_s = rate[0]
+        self._tx1_acc_m_s2 = acc[0]
         m.gyro_z_rad_s = rate[0]
         m.gyro_x_rad_s = rate[1]
         m.gyro_y_rad_s = rate[2]
