@@ -236,7 +236,7 @@ class ControllerApp:
             imu_lost = imu_age > self.config.safety.imu_ride_through_s
             left_new, right_new = hw.left_new, hw.right_new
             if predictor.fill(self.meas, imu_new, left_new, right_new, dt, imu_lost,
-                              hw.imu.sample_age_s):
+                              hw.imu.sample_age_s, hw.imu.pitch_rate_held):
                 self.predicted_cycles += 1
                 status |= FAULT_PREDICTED
             # Superseded IMU samples pull the tilt filter only beside both encoders: their pull

@@ -58,12 +58,13 @@ are counted in ``remote`` and ignored. A sample replaced by a newer one before a
 specific force, for the tilt filter's pull (firmware_py/control/estimator.py).
 
 Partial samples: a cycle that finds no complete sample since its last read (at its deadline)
-takes, with ``take_partial``, the newest sample within ``counter_window_s`` that has TX2 and
-TX3 and lacks only TX1: the pitch rate, the x and z specific force and the roll rate are real,
-the yaw rate and the y specific force are the last sample's (``partial_samples``,
-informational; lost frames are not sensor errors). A TX1 of it that arrives afterwards counts
-``late``. With frames lost independently, the tilt filter then misses a sample only when TX2
-or TX3 is lost.
+takes, with ``take_partial``, the newest sample within ``counter_window_s`` that has its TX2
+(the x specific force, the accelerometer's tilt axis, and the roll rate): the values of a
+missing TX1 (yaw rate, y specific force) or TX3 (pitch rate, z specific force) are the last
+sample's, and ``pitch_rate_held`` says the pitch rate is (the predictor then replaces it by
+its prediction, firmware_py/predictor.py). Counted ``partial_samples`` (informational; lost
+frames are not sensor errors); a frame of it that arrives afterwards counts ``late``. With
+frames lost independently, the tilt filter then misses a sample only when TX2 is lost.
 
 Real-time safe after construction: ``on_frame`` allocates nothing of ours.
 """
@@ -155,8 +156,10 @@ class ImuReader:
         self.superseded_samples = 0
         self.partial_samples = 0
         self._partial_cnt = -1  # MSG_CNT of the last sample if take_partial took it
-        self._tx1_rate_rad_s = 0.0  # the last sample's TX1 values (a partial one's)
-        self._tx1_acc_m_s2 = 0.0
+        # The last sample's values (yaw/-/pitch rate, y/-/z specific force), for a partial one.
+        self._last_rate = [0.0, 0.0, 0.0]
+        self._last_acc = [0.0, 0.0, 0.0]
+        self.pitch_rate_held = False  # the newest sample lacked TX3 (take_partial)
         self.remote = 0
         self.frames_ok = 0
         # Samples being assembled, one slot per MSG_CNT mod ASSEMBLY_SLOTS.
@@ -274,8 +277,8 @@ class ImuReader:
         if last >= 0:
             ahead = (cnt - last) & 0xF
             if ahead == 0:
-                if cnt == self._partial_cnt and index == 0:
-                    self.late += 1  # the TX1 a partial sample was taken without
+                if cnt == self._partial_cnt:
+                    self.late += 1  # a frame a partial sample was taken without
                 else:
                     self.repeated_counter += 1  # frozen sensor: never a new sample
                 return
@@ -306,11 +309,9 @@ class ImuReader:
 
     def take_partial(self, now_s: float) -> bool:
         """No complete sample since the last read (a cycle at its deadline): take the newest
-        sample that has TX2 and TX3 and lacks only TX1 (pitch rate, x and z specific force
-        and roll rate are real; yaw rate and y specific force are the last sample's), as a
-        sample counted ``partial_samples``. True when one was taken. A later TX1 of it counts
-        ``late``. Lockstep and real time alike: at 5 % frame loss a whole sample is lost with
-        1 - 0.95³ = 14 %, the pitch channel's frames (TX2 and TX3) with 10 %."""
+        sample that has its TX2 (the module docstring, "Partial samples"), counted
+        ``partial_samples``. True when one was taken. At 5 % frame loss a whole sample is lost
+        with 1 - 0.95³ = 14 %, its TX2 with 5 %."""
         if self.sample_seq == 0 or self.sample_seq != self._read_seq:
             return False
         best = -1
@@ -318,7 +319,7 @@ class ImuReader:
         last = self.last_counter
         slot = 0
         while slot < ASSEMBLY_SLOTS:
-            if (self._slot_have[slot] == 0b110
+            if (self._slot_have[slot] & 0b010
                     and now_s - self._slot_first_s[slot] < self.counter_window_s):
                 ahead = (self._slot_cnt[slot] - last) & 0xF
                 if 0 < ahead < 8 and ahead > best_ahead:
@@ -327,15 +328,23 @@ class ImuReader:
             slot += 1
         if best < 0:
             return False
+        have = self._slot_have[best]
         self._slot_have[best] = 0
-        self._slot_rate[best][0] = self._tx1_rate_rad_s
-        self._slot_acc[best][0] = self._tx1_acc_m_s2
+        rate = self._slot_rate[best]
+        acc = self._slot_acc[best]
+        if not have & 0b001:
+            rate[0] = self._last_rate[0]
+            acc[0] = self._last_acc[0]
+        if not have & 0b100:
+            rate[2] = self._last_rate[2]
+            acc[2] = self._last_acc[2]
         seq = self.sample_seq
         self._accept(best, self._slot_cnt[best], now_s, self._slot_last_s[best], True)
         if self.sample_seq == seq:
             return False
         self.partial_samples += 1
         self._partial_cnt = self.last_counter
+        self.pitch_rate_held = not have & 0b100
         return True
 
     def _accept(self, slot: int, cnt: int, now_s: float, arrival_s: float,
@@ -383,8 +392,13 @@ class ImuReader:
             self.superseded_samples += 1
         else:
             sup.n = 0
-        self._tx1_rate_rad_s = rate[0]
-        self._tx1_acc_m_s2 = acc[0]
+        last_rate = self._last_rate
+        last_acc = self._last_acc
+        last_rate[0] = rate[0]
+        last_rate[2] = rate[2]
+        last_acc[0] = acc[0]
+        last_acc[2] = acc[2]
+        self.pitch_rate_held = False
         m.gyro_z_rad_s = rate[0]
         m.gyro_x_rad_s = rate[1]
         m.gyro_y_rad_s = rate[2]

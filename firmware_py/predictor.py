@@ -21,6 +21,10 @@ are present::
   pitch, gyro_y = ω̂ + (θ̂ − θ_est − ω̂·dt)/sync_time_constant_s, and the step is told the sample
   is predicted (``accel_valid`` False: its tilt filter integrates the gyro only, so the
   synthesized accelerometer, consistent with the pitch, is not used); yaw rate from odometry.
+* IMU present without its pitch rate (a partial sample whose TX3 frame was lost,
+  firmware_py/imu_reader.py): the pitch rate is ω⁻, the rest of the sample as measured (its x
+  specific force gives the tilt filter its pull); ``rate_predicted``, and d_ω is not learnt
+  from that cycle.
 * encoders missing, IMU present: the wheel rates follow from v⁻ and the measured gyro (one wheel
   present: the other from it and the last wheel-speed difference).
 * both missing: pure prediction (the interval of docs/safety.md bounds how long).
@@ -185,6 +189,7 @@ class SamplePredictor:
         self._clock_s = 0.0  # sum of the cycles' dt (the agreement check's time)
         self.imu_used = False  # this cycle: new and passed the agreement check (fill)
         self.encoders_used = False
+        self.rate_predicted = False  # this cycle's pitch rate is the prediction (fill)
         self.agreement.reset()
 
     def start(self, pitch_rad: float, pitch_rate_rad_s: float, speed_m_s: float) -> None:
@@ -198,15 +203,18 @@ class SamplePredictor:
         self._speed_span = -1
 
     def fill(self, m: Measurements, imu_new: bool, left_new: bool, right_new: bool,
-             dt_s: float, imu_lost: bool = False, imu_sample_age_s: float = 0.0) -> bool:
+             dt_s: float, imu_lost: bool = False, imu_sample_age_s: float = 0.0,
+             pitch_rate_held: bool = False) -> bool:
         """Predict one period; write synthesized values into the missing slots of ``m``.
 
         ``imu_lost``: the IMU is gone beyond its ride-through interval; only then does the
         wheel-rate Kalman filter correct the prediction (measured: within the interval the
         learnt-disturbance prediction alone is better, docs/safety.md). ``imu_sample_age_s``:
         the new IMU sample's age (the reader's ``sample_age_s``); half a period or more and it
-        is carried forward (module docstring). Returns True when anything was synthesized (the
-        cycle runs on a prediction).
+        is carried forward (module docstring). ``pitch_rate_held``: the new IMU sample lacked its
+        TX3 frame (firmware_py/imu_reader.py, "Partial samples"); its pitch rate is then this
+        prediction's. Returns True when anything was synthesized (the cycle runs on a
+        prediction, in part or in full).
         """
         self._clock_s += dt_s
         drop = self.agreement.check(m, imu_new, left_new, right_new, self.pitch_rad,
@@ -217,6 +225,7 @@ class SamplePredictor:
             right_new = right_new and not drop & DROP_RIGHT
         self.imu_used = imu_new
         self.encoders_used = left_new and right_new
+        self.rate_predicted = imu_new and pitch_rate_held
         self.carried = False
         self.carried_cycles = 0
         if imu_new and imu_sample_age_s >= 0.5 * self.period_s:
@@ -228,6 +237,8 @@ class SamplePredictor:
         w_pred = self.pitch_rate_rad_s + dt_s * acc_w
         th_pred = th + dt_s * w_pred
         v_pred = self.speed_m_s + dt_s * acc_v
+        if self.rate_predicted:
+            m.gyro_y_rad_s = w_pred
         enc_new = left_new and right_new
         if imu_new:
             self._gyro_x = m.gyro_x_rad_s
@@ -237,7 +248,7 @@ class SamplePredictor:
                 self._pred_pitch = th_pred
                 self._pred_rate = w_pred
                 self._pred_speed = v_pred
-                return False
+                return self.rate_predicted
         inv_r = 1.0 / self.radius_m
         if not imu_new:
             if enc_new and imu_lost:
@@ -344,7 +355,8 @@ class SamplePredictor:
         """After the step: with the IMU real, the step's estimate is the new state and its
         residual against the prediction from the last real measurement updates the
         disturbance, low-pass (module docstring); without it the filter keeps its own state.
-        A measurement the agreement check dropped this cycle counts as not real."""
+        A measurement the agreement check dropped this cycle counts as not real, and a pitch
+        rate that was the prediction (``rate_predicted``) is not learnt from."""
         imu_real = imu_real and self.imu_used
         enc_real = enc_real and self.encoders_used
         size = self.history_cycles
@@ -365,13 +377,14 @@ class SamplePredictor:
         speed_span = self._speed_span + 1 if 0 <= self._speed_span <= limit else self._speed_span
         both = imu_real and enc_real
         beta = dt_s / (self.disturbance_time_constant_s + dt_s)
-        self.learnt_rate = imu_real and 0 < rate_span <= limit
+        rate_real = imu_real and not self.rate_predicted
+        self.learnt_rate = rate_real and 0 < rate_span <= limit
         if self.learnt_rate:
             self.dist_pitch_rad_s2 += beta * ((pitch_rate_rad_s - self._pred_rate) / dt_s)
         self.learnt_speed = both and 0 < speed_span <= limit
         if self.learnt_speed:
             self.dist_speed_m_s2 += beta * ((speed_m_s - self._pred_speed) / dt_s)
-        self._rate_span = 0 if imu_real else rate_span
+        self._rate_span = 0 if rate_real else rate_span
         self._speed_span = 0 if both else speed_span
         self.torque_nm = torque_nm
         self._est_pitch = pitch_rad

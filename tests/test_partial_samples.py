@@ -1,12 +1,13 @@
-"""An IMU sample that lost only its TX1 frame is still the pitch channel's sample.
+"""An IMU sample that has its TX2 frame is still the tilt filter's sample.
 
-TX1 carries the yaw rate and the y specific force; the tilt filter and the balance law need the
-pitch rate (TX3) and the x and z specific force (TX2, TX3). With frames lost independently
-with p, a whole sample is lost with 1 - (1 - p)^3 and the pitch channel's frames with
-1 - (1 - p)^2: at 5 %, 14 % against 10 %; at 20 %, 49 % against 36 %. A cycle at its deadline
-without a complete sample takes such a partial one (ImuReader.take_partial); every cycle that
-does is a real accelerometer pull instead of a predicted cycle (docs/safety.md, "Speed tracking
-under IMU loss").
+TX2 carries the x specific force (the accelerometer's tilt axis) and the roll rate; TX1 the yaw
+rate and the y specific force, TX3 the pitch rate and the z specific force (about g cos θ).
+With frames lost independently with p, a whole sample is lost with 1 - (1 - p)^3 and its TX2
+with p: at 5 %, 14 % against 5 %; at 20 %, 49 % against 20 %. A cycle at its deadline without a
+complete sample takes such a partial one (ImuReader.take_partial): the missing frames' values
+are the last sample's, and a missing pitch rate is the predictor's (SamplePredictor.fill,
+``pitch_rate_held``). Every cycle that does so is a real accelerometer pull instead of a
+predicted cycle (docs/safety.md, "Speed tracking under IMU loss").
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from firmware_py.app_stats import app_stats
 from firmware_py.imu_reader import ImuReader
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -51,6 +53,7 @@ def test_a_sample_without_tx1_is_taken_with_the_last_yaw_rate() -> None:
     assert m.accel_x_m_s2 == pytest.approx(-0.7, abs=2e-3)  # TX2: real
     assert m.gyro_x_rad_s == pytest.approx(0.05, abs=1e-4)
     assert m.gyro_z_rad_s == pytest.approx(0.4, abs=1e-4)  # TX1: the last sample's
+    assert not p.rx.pitch_rate_held
     assert m.accel_y_m_s2 == pytest.approx(1.5, abs=2e-3)
     assert p.rx.missed_samples == 0 and p.rx.errors_total == 0 and p.rx.timing_total == 0
     p.rx.mark_read()
@@ -64,13 +67,37 @@ def test_a_sample_without_tx1_is_taken_with_the_last_yaw_rate() -> None:
     assert p.rx.repeated_counter == 1
 
 
-def test_no_partial_sample_without_tx2_or_tx3() -> None:
-    for lost in (1, 2):
+def test_a_sample_without_tx3_is_taken_with_its_pitch_rate_marked_held() -> None:
+    p = Pair()
+    _first(p)
+    f = p.frames(sample(gz=-0.9, gy=0.3, ax=-0.7, az=9.5))
+    p.feed([f[0], f[1]])  # TX3 lost
+    assert p.rx.take_partial(p.t) and p.rx.pitch_rate_held
+    m = p.meas
+    assert m.accel_x_m_s2 == pytest.approx(-0.7, abs=2e-3)  # TX2: real
+    assert m.gyro_z_rad_s == pytest.approx(-0.9, abs=1e-4)  # TX1: real
+    assert m.gyro_y_rad_s == pytest.approx(0.1, abs=1e-4)  # TX3: the last sample's
+    assert m.accel_z_m_s2 == pytest.approx(G, abs=2e-3)
+    p.rx.mark_read()
+    p.feed([f[2]])  # the lost TX3 after all
+    assert p.rx.late == 1 and p.rx.repeated_counter == 0
+    p.feed(p.frames(sample(gy=0.2)))
+    assert p.rx.sample_seq == 3 and not p.rx.pitch_rate_held
+
+
+def test_no_partial_sample_without_tx2() -> None:
+    for kept in ((0, 2), (0,), (2,)):
         p = Pair()
         _first(p)
         f = p.frames(sample(gy=0.3))
-        p.feed([x for i, x in enumerate(f) if i != lost])
-        assert not p.rx.take_partial(p.t) and p.rx.sample_seq == 1, lost
+        p.feed([f[i] for i in kept])
+        assert not p.rx.take_partial(p.t) and p.rx.sample_seq == 1, kept
+    p = Pair()
+    _first(p)
+    p.feed([p.frames(sample(ax=0.5))[1]])  # TX2 alone: taken, both others held
+    assert p.rx.take_partial(p.t) and p.rx.pitch_rate_held
+    assert p.meas.accel_x_m_s2 == pytest.approx(0.5, abs=2e-3)
+    assert p.meas.gyro_z_rad_s == pytest.approx(0.4, abs=1e-4)
 
 
 def test_no_partial_sample_over_an_unread_one_or_before_the_first() -> None:
@@ -101,25 +128,36 @@ def test_the_newest_partial_sample_is_taken_and_a_stale_one_never() -> None:
     assert not p.rx.take_partial(p.t + 0.5)  # older than the counter window: ambiguous
 
 
-def _loss_runs(partial: bool, monkeypatch: pytest.MonkeyPatch) -> tuple[float, int, int]:
+def _loss_runs(partial: bool, monkeypatch: pytest.MonkeyPatch
+               ) -> tuple[float, int, int, int]:
     """Standing, 5 % of IMU frames lost (the campaign's case), seeds 3-6: the mean speed RMS
-    error from the onset (mm/s), the predicted cycles and the partial samples taken."""
+    error from the onset (mm/s), the predicted cycles, the partial samples taken and the
+    cycles whose pitch rate was the prediction (a partial sample without TX3)."""
     case = next(c for c in load_matrix() if c.name == "loss-imu-5pct-standing")
     (spec,) = case.faults
     if not partial:
         monkeypatch.setattr(ImuReader, "take_partial", lambda self, now_s: False)
     rms = []
     predicted = taken = 0
+    rate_predicted = [0]
+
+    def on_cycle(emu, ctrl) -> None:  # type: ignore[no-untyped-def]
+        rate_predicted[0] += ctrl.predictor.rate_predicted
+
     for seed in (3, 4, 5, 6):
         scenario = dataclasses.replace(case_scenario(case), seed=seed)
         fault = (f"{spec.kind}:target={spec.target},start_s={spec.start_s},"
                  f"duration_s={spec.duration_s},magnitude={spec.magnitude},seed={seed}")
-        run = run_lockstep(faults=(fault,), duration_s=scenario.duration_s, scenario=scenario)
+        run = run_lockstep(faults=(fault,), duration_s=scenario.duration_s, scenario=scenario,
+                           on_cycle=on_cycle)
         w = run.t_s >= case.onset_s
         rms.append(float(np.sqrt(np.mean(run.speed_m_s[w] ** 2))) * 1e3)
         predicted += run.ctrl.predicted_cycles
         taken += run.ctrl.hw.imu.partial_samples
-    return float(np.mean(rms)), predicted, taken
+        stats = app_stats(run.ctrl)
+        assert stats["imu_partial"] == run.ctrl.hw.imu.partial_samples
+        assert stats["imu_rejected"] == 0  # lost frames are not sensor errors
+    return float(np.mean(rms)), predicted, taken, rate_predicted[0]
 
 
 @pytest.mark.skipif(os.environ.get("ETWRV_EXPECT_NATIVE") == "1",
@@ -128,10 +166,60 @@ def _loss_runs(partial: bool, monkeypatch: pytest.MonkeyPatch) -> tuple[float, i
 def test_frame_loss_costs_less_speed_with_partial_samples(monkeypatch: pytest.MonkeyPatch
                                                           ) -> None:
     """Measured on the lockstep rig (both loops in one process, deterministic): 7.02 mm/s
-    without partial samples (551 predicted cycles), 5.76 with them (371; 180 taken)."""
-    with_partial, predicted, taken = _loss_runs(True, monkeypatch)
-    without, predicted_without, taken_without = _loss_runs(False, monkeypatch)
-    assert taken_without == 0 and taken > 100
-    # Each partial sample taken is one predicted cycle less.
-    assert predicted == predicted_without - taken
+    without partial samples (551 predicted cycles), 4.60 with them (371: 375 taken, 195 of
+    them without TX3, their pitch rate the prediction)."""
+    with_partial, predicted, taken, held = _loss_runs(True, monkeypatch)
+    without, predicted_without, taken_without, held_without = _loss_runs(False, monkeypatch)
+    assert taken_without == held_without == 0 and taken > 100 and 0 < held < taken
+    # Each partial sample taken is one predicted cycle less, unless its pitch rate was the
+    # prediction (a cycle predicted in part).
+    assert predicted == predicted_without - taken + held
     assert np.isfinite(with_partial) and with_partial < 0.95 * without
+
+
+def test_a_held_pitch_rate_is_the_prediction_in_both_backends() -> None:
+    """A partial sample without TX3: both predictors put their ω⁻ in the gyro slot, call the
+    cycle (partly) predicted and learn no d_ω from it; the rest of the sample is untouched."""
+    from test_fixed_predictor import CFG, SPIKE_CYCLE, P, _measure, _truth
+
+    from firmware_py.fixed.predictor import FixedSamplePredictor
+    from firmware_py.predictor import SamplePredictor
+    from firmware_py.signals import MEASUREMENT_FIELDS, Measurements
+
+    fp, qp = SamplePredictor(CFG, P), FixedSamplePredictor(CFG, P)
+    pitch0, rate0, speed0, *_ = _truth(0)
+    fp.start(pitch0, rate0, speed0)
+    qp.start(pitch0, rate0, speed0)
+    held_cycles = 0
+    assert SPIKE_CYCLE >= 400  # the agreement check drops nothing here
+    for i in range(1, 400):
+        held = i > 100 and i % 3 == 0
+        ma, mb, m0 = Measurements(), Measurements(), Measurements()
+        for m in (ma, mb, m0):
+            _measure(i, m)
+        dist_before = (fp.dist_pitch_rad_s2, qp.dist_pitch_rad_s2)
+        ra = fp.fill(ma, True, True, True, P, False, 0.0, held)
+        rb = qp.fill(mb, True, True, True, P, False, 0.0, held)
+        assert ra == rb == held and fp.rate_predicted == qp.rate_predicted == held, i
+        for f in MEASUREMENT_FIELDS:
+            if held and f == "gyro_y_rad_s":
+                assert ma.gyro_y_rad_s == fp._pred_rate
+                assert abs(ma.gyro_y_rad_s - mb.gyro_y_rad_s) < 1e-5, i
+                assert abs(ma.gyro_y_rad_s - m0.gyro_y_rad_s) < 0.05, i  # ω⁻ tracks the ride
+            else:
+                assert getattr(ma, f) == getattr(m0, f) and abs(getattr(mb, f)
+                                                                 - getattr(m0, f)) < 1e-6, f
+        pitch, rate, speed, *_, torque = _truth(i)
+        if held:
+            rate = ma.gyro_y_rad_s
+        fp.learn(torque, pitch, rate, speed, True, True, P)
+        qp.learn(torque, pitch, rate, speed, True, True, P)
+        assert fp.learnt_rate == qp.learnt_rate
+        if held:
+            held_cycles += 1
+            assert not fp.learnt_rate
+            assert (fp.dist_pitch_rad_s2, qp.dist_pitch_rad_s2) == dist_before
+        elif i > 101 and (i - 1) % 3 == 0:
+            assert fp.learnt_rate  # the next real rate learns across the held one
+        assert abs(fp.pitch_rate_rad_s - qp.pitch_rate_rad_s * 1.0) < 1e-5
+    assert held_cycles > 90

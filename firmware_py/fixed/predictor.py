@@ -203,6 +203,7 @@ class FixedSamplePredictor:
         self._hist_n = 0
         self.imu_used = False  # this cycle: new and passed the agreement check (fill)
         self.encoders_used = False
+        self.rate_predicted = False  # this cycle's pitch rate is the prediction (fill)
         self.agreement.reset()
 
     def start(self, pitch_rad: float, pitch_rate_rad_s: float, speed_m_s: float) -> None:
@@ -216,7 +217,8 @@ class FixedSamplePredictor:
         self._speed_span = -1
 
     def fill(self, m: Measurements, imu_new: bool, left_new: bool, right_new: bool,
-             dt_s: float, imu_lost: bool = False, imu_sample_age_s: float = 0.0) -> bool:
+             dt_s: float, imu_lost: bool = False, imu_sample_age_s: float = 0.0,
+             pitch_rate_held: bool = False) -> bool:
         """Predict one period; write synthesized values into the missing slots of ``m``
         (SamplePredictor.fill). Returns True when anything was synthesized."""
         dt = _q(dt_s, _SCALE24)
@@ -235,6 +237,7 @@ class FixedSamplePredictor:
             right_new = right_new and not drop & DROP_RIGHT
         self.imu_used = imu_new
         self.encoders_used = left_new and right_new
+        self.rate_predicted = imu_new and pitch_rate_held
         self.carried = False
         self.carried_cycles = 0
         if imu_new:
@@ -248,6 +251,9 @@ class FixedSamplePredictor:
         w_pred = add(self.pitch_rate, mul24(acc_w, dt))
         th_pred = add(th, mul24(w_pred, dt))
         v_pred = add(self.speed, mul24(acc_v, dt))
+        if self.rate_predicted:
+            self._gy = w_pred
+            m.gyro_y_rad_s = w_pred * _INV24
         enc_new = left_new and right_new
         if imu_new:
             self._gyro_x = self._gx
@@ -257,7 +263,7 @@ class FixedSamplePredictor:
                 self._pred_pitch = th_pred
                 self._pred_rate = w_pred
                 self._pred_speed = v_pred
-                return False
+                return self.rate_predicted
         inv_r = self.q_inv_r
         if not imu_new:
             if enc_new and imu_lost:
@@ -384,7 +390,8 @@ class FixedSamplePredictor:
         rate_span = self._rate_span + 1 if 0 <= self._rate_span <= limit else self._rate_span
         speed_span = self._speed_span + 1 if 0 <= self._speed_span <= limit else self._speed_span
         both = imu_real and enc_real
-        self.learnt_rate = imu_real and 0 < rate_span <= limit
+        rate_real = imu_real and not self.rate_predicted
+        self.learnt_rate = rate_real and 0 < rate_span <= limit
         self.learnt_speed = both and 0 < speed_span <= limit
         if self.learnt_rate or self.learnt_speed:
             # β·(Δ/dt) = Δ/(τ_d + dt): one division.
@@ -397,7 +404,7 @@ class FixedSamplePredictor:
                 speed = _q(speed_m_s, _SCALE24)
                 self.dist_speed = add(self.dist_speed,
                                       div(sub(speed, self._pred_speed), den, FRAC24))
-        self._rate_span = 0 if imu_real else rate_span
+        self._rate_span = 0 if rate_real else rate_span
         self._speed_span = 0 if both else speed_span
         self.torque = u
         self._est_pitch = th
