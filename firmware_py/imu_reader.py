@@ -63,8 +63,12 @@ takes, with ``take_partial``, the newest sample within ``counter_window_s`` that
 missing TX1 (yaw rate, y specific force) or TX3 (pitch rate, z specific force) are the last
 sample's, and ``pitch_rate_held`` says the pitch rate is (the predictor then replaces it by
 its prediction, firmware_py/predictor.py). Counted ``partial_samples`` (informational; lost
-frames are not sensor errors); a frame of it that arrives afterwards counts ``late``. With
-frames lost independently, the tilt filter then misses a sample only when TX2 is lost.
+frames are not sensor errors). Its age is that of a sample completed by its newest frame. A
+missing frame of it that arrives afterwards was late, not lost: it counts ``late``, its values
+become the ones the next partial sample holds, and for ``partial_holdoff_s`` no partial sample
+is taken, so a delayed or skewed stream (TX3 two periods after TX1, say) is read as whole
+samples, carried forward over their age, and never as a run of partial ones. With frames lost
+independently, the tilt filter then misses a sample only when TX2 is lost.
 
 Real-time safe after construction: ``on_frame`` allocates nothing of ours.
 """
@@ -102,6 +106,7 @@ class ImuReader:
                  pitch_rate_noise_rad_s: float = 0.2, resync_after: int = 5,
                  sample_period_s: float | None = None, max_age_s: float = math.inf,
                  clock_tolerance: float = 2e-4, receive_stamps: bool = False,
+                 partial_holdoff_s: float = 0.1,
                  wall_clock: Callable[[], float] = time.time,
                  clock: Callable[[], float] = time.monotonic) -> None:
         if not (math.isfinite(max_skew_s) and max_skew_s > 0.0):
@@ -115,6 +120,10 @@ class ImuReader:
             raise ValueError(f"max_age_s must be > 0, got {max_age_s!r}")
         if not (math.isfinite(clock_tolerance) and 0.0 <= clock_tolerance < 0.1):
             raise ValueError(f"clock_tolerance must be in [0, 0.1), got {clock_tolerance!r}")
+        if not (math.isfinite(partial_holdoff_s) and partial_holdoff_s >= 0.0):
+            raise ValueError(f"partial_holdoff_s must be finite and >= 0, "
+                             f"got {partial_holdoff_s!r}")
+        self.partial_holdoff_s = partial_holdoff_s
         self._meas = meas
         self.sample_period_s = sample_period_s
         self.max_age_s = max_age_s
@@ -156,6 +165,8 @@ class ImuReader:
         self.superseded_samples = 0
         self.partial_samples = 0
         self._partial_cnt = -1  # MSG_CNT of the last sample if take_partial took it
+        self._partial_missing = 0  # the frames it lacked (bit i: TX(i+1))
+        self._partial_holdoff_until_s = -math.inf
         # The last sample's values (yaw/-/pitch rate, y/-/z specific force), for a partial one.
         self._last_rate = [0.0, 0.0, 0.0]
         self._last_acc = [0.0, 0.0, 0.0]
@@ -168,6 +179,7 @@ class ImuReader:
         self._slot_have = [0] * n
         self._slot_first_s = [0.0] * n
         self._slot_last_s = [0.0] * n  # arrival of the newest frame (take_partial's age)
+        self._slot_last_now_s = [0.0] * n  # its hand-over
         self._slot_rate = [[0.0, 0.0, 0.0] for _ in range(n)]  # yaw (z), roll (x), pitch (y)
         self._slot_acc = [[0.0, 0.0, 0.0] for _ in range(n)]  # ay, ax, az in m/s²
         # Samples written but not yet read by a cycle, beyond the newest (see mark_read).
@@ -277,8 +289,12 @@ class ImuReader:
         if last >= 0:
             ahead = (cnt - last) & 0xF
             if ahead == 0:
-                if cnt == self._partial_cnt:
-                    self.late += 1  # a frame a partial sample was taken without
+                if cnt == self._partial_cnt and self._partial_missing & (1 << index):
+                    self.late += 1  # a frame a partial sample was taken without: not lost
+                    self._partial_missing &= ~(1 << index)
+                    self._last_rate[index] = rate_deg_s * RAD_PER_DEG
+                    self._last_acc[index] = acc_g * G_STANDARD
+                    self._partial_holdoff_until_s = now_s + self.partial_holdoff_s
                 else:
                     self.repeated_counter += 1  # frozen sensor: never a new sample
                 return
@@ -301,6 +317,7 @@ class ImuReader:
         self._slot_rate[slot][index] = rate_deg_s * RAD_PER_DEG
         self._slot_acc[slot][index] = acc_g * G_STANDARD
         self._slot_last_s[slot] = arrival_s
+        self._slot_last_now_s[slot] = now_s
         if have != 0b111:
             self._slot_have[slot] = have
             return
@@ -312,7 +329,8 @@ class ImuReader:
         sample that has its TX2 (the module docstring, "Partial samples"), counted
         ``partial_samples``. True when one was taken. At 5 % frame loss a whole sample is lost
         with 1 - 0.95³ = 14 %, its TX2 with 5 %."""
-        if self.sample_seq == 0 or self.sample_seq != self._read_seq:
+        if (self.sample_seq == 0 or self.sample_seq != self._read_seq
+                or now_s < self._partial_holdoff_until_s):
             return False
         best = -1
         best_ahead = 0
@@ -339,11 +357,13 @@ class ImuReader:
             rate[2] = self._last_rate[2]
             acc[2] = self._last_acc[2]
         seq = self.sample_seq
-        self._accept(best, self._slot_cnt[best], now_s, self._slot_last_s[best], True)
+        self._accept(best, self._slot_cnt[best], self._slot_last_now_s[best],
+                     self._slot_last_s[best], True)
         if self.sample_seq == seq:
             return False
         self.partial_samples += 1
         self._partial_cnt = self.last_counter
+        self._partial_missing = 0b111 & ~have
         self.pitch_rate_held = not have & 0b100
         return True
 

@@ -13,23 +13,29 @@ predicted cycle (docs/safety.md, "Speed tracking under IMU loss").
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import sys
 from pathlib import Path
 
+import can
 import numpy as np
 import pytest
 
+from etwrv_can.codec import Codec
 from firmware_py.app_stats import app_stats
 from firmware_py.imu_reader import ImuReader
+from firmware_py.signals import Measurements
+from plant_emulator.imu_tx import ImuTx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from lockstep_rig import run_lockstep
-from test_imu_protocol import Pair, sample
+from test_imu_protocol import Pair, copy, sample
 
 from etwrv.faults.matrix import case_scenario, load_matrix
 
 G = 9.80665
+CODEC = Codec()
 
 
 def _first(p: Pair) -> None:
@@ -126,6 +132,73 @@ def test_the_newest_partial_sample_is_taken_and_a_stale_one_never() -> None:
     c = p.frames(sample(gy=0.1))
     p.feed([c[1], c[2]])
     assert not p.rx.take_partial(p.t + 0.5)  # older than the counter window: ambiguous
+
+
+def test_a_partial_sample_is_as_old_as_its_frames_not_the_read() -> None:
+    """Its age is that of a sample its newest frame completed: read a period later (a lockstep
+    cycle reads at the next marker), it is not an aged sample to carry forward."""
+    meas = Measurements()
+    rx = ImuReader(CODEC, meas, sample_period_s=0.002)
+    tx = ImuTx(CODEC)
+    for f in tx.encode(sample(gy=0.1)):
+        rx.on_frame(copy(f), 0.0001)
+    rx.mark_read()
+    f = [copy(x) for x in tx.encode(sample(gy=0.2))]
+    rx.on_frame(f[0], 0.0021)
+    rx.on_frame(f[1], 0.0022)  # TX3 lost
+    assert rx.take_partial(0.0040)
+    assert rx.aged == 0 and rx.sample_age_s < 0.0005 and rx.sample_stamp_s == 0.0022
+
+
+def test_a_late_frame_of_a_partial_sample_holds_partial_samples_off() -> None:
+    p = Pair()
+    _first(p)
+    f = p.frames(sample(gy=0.3, az=9.0))
+    p.feed([f[0], f[1]])
+    assert p.rx.take_partial(p.t)
+    p.rx.mark_read()
+    p.feed([f[2]])  # late, not lost: its values are the next ones held
+    assert p.rx.late == 1
+    g = p.frames(sample(gy=0.9))
+    p.feed([g[0], g[1]])
+    assert not p.rx.take_partial(p.t + 0.005)  # within partial_holdoff_s
+    p.t += 0.1
+    h = p.frames(sample(gy=0.9))
+    p.feed([h[0], h[1]])
+    assert p.rx.take_partial(p.t)  # after it
+    assert p.meas.gyro_y_rad_s == pytest.approx(0.3, abs=1e-4)  # the late TX3's, held
+    assert p.meas.accel_z_m_s2 == pytest.approx(9.0, abs=2e-3)
+
+
+def test_a_skewed_stream_is_read_as_whole_samples_not_partial_ones() -> None:
+    """The campaign's skew (TX2 one period late, TX3 two): a cycle each period, a partial
+    sample only where no whole one came. Only the first cycles of the skew take one; from
+    its late TX3 on, every cycle has a whole (older, carried-forward) sample."""
+    meas = Measurements()
+    rx = ImuReader(CODEC, meas, sample_period_s=0.002, counter_window_s=0.008)
+    tx = ImuTx(CODEC)
+    period = 0.002
+    frames: list[tuple[float, can.Message]] = []
+    for k in range(400):
+        skew = (0.0, period, 2 * period) if k >= 20 else (0.0, 0.0, 0.0)
+        for i, f in enumerate(tx.encode(sample(gy=0.1 * math.sin(0.05 * k)))):
+            frames.append((k * period + 0.0001 * (i + 1) + skew[i], copy(f)))
+    frames.sort(key=lambda x: x[0])
+    j = 0
+    whole = 0
+    for k in range(1, 400):
+        now = k * period + 0.001
+        while j < len(frames) and frames[j][0] <= now:
+            rx.on_frame(frames[j][1], frames[j][0])
+            j += 1
+        if rx.sample_seq == rx._read_seq:
+            rx.take_partial(now)
+        elif k > 60:
+            whole += 1
+        rx.mark_read()
+    assert 0 < rx.partial_samples <= 2 and rx.late >= 1
+    assert whole >= 330  # every cycle from the holdoff's end on
+    assert rx.skewed > 300 and rx.errors_total == 0
 
 
 def _loss_runs(partial: bool, monkeypatch: pytest.MonkeyPatch
