@@ -239,7 +239,7 @@ def _loss_runs(partial: bool, monkeypatch: pytest.MonkeyPatch
 def test_frame_loss_costs_less_speed_with_partial_samples(monkeypatch: pytest.MonkeyPatch
                                                           ) -> None:
     """Measured on the lockstep rig (both loops in one process, deterministic): 7.02 mm/s
-    without partial samples (551 predicted cycles), 4.60 with them (371: 375 taken, 195 of
+    without partial samples (551 predicted cycles), 5.28 with them (371: 375 taken, 195 of
     them without TX3, their pitch rate the prediction)."""
     with_partial, predicted, taken, held = _loss_runs(True, monkeypatch)
     without, predicted_without, taken_without, held_without = _loss_runs(False, monkeypatch)

@@ -72,9 +72,9 @@ def test_what_the_page_says_of_the_figures(study) -> None:  # type: ignore[no-un
         assert rows["no fault"]["pull_lf_mrad"] < rows[a]["pull_lf_mrad"] < rows[b]["pull_lf_mrad"]
     # "a 1 ms jitter stays within its sample in lockstep, so that row is the no-fault run"
     assert rows["jitter 1 ms"]["speed_rms_mm_s"] == base
-    # a frame lost with p loses its sample with 1 - (1 - p)^3 (49 % at 20 %)
-    assert rows["loss 20 % of frames"]["predicted_fraction"] == pytest.approx(
-        1 - 0.8 ** 3, abs=0.03)
+    # a frame lost with p loses the tilt filter's sample with p: a sample with its TX2 is
+    # taken (0a3d8a2)
+    assert rows["loss 20 % of frames"]["predicted_fraction"] == pytest.approx(0.20, abs=0.03)
     assert rows["loss 20 % of samples"]["predicted_fraction"] == pytest.approx(0.20, abs=0.03)
 
 
@@ -165,15 +165,20 @@ def test_the_committed_residual_is_what_the_code_gives(study) -> None:  # type: 
 
 def test_the_superseded_samples_figures_the_page_quotes() -> None:
     """The jitter rows before and after superseded samples got their pull back (64f8658): the
-    study at f516266 against the committed one, as docs/safety.md quotes them."""
+    study at f516266 against the one at 64f8658, as docs/safety.md quotes them; the committed
+    study's jitter rows are still the 64f8658 ones."""
     page = re.sub(r"\s+", " ", (ROOT / "docs" / "safety.md").read_text())
     data = ROOT / "docs" / "data"
     old = {r["case"]: r for r in json.loads(
         (data / "speed-ratio-study-f516266.json").read_text())["rows"]}
-    new = {r["case"]: r for r in json.loads(DATA.read_text())["rows"]}
+    new = {r["case"]: r for r in json.loads(
+        (data / "speed-ratio-study-64f8658.json").read_text())["rows"]}
+    now = {r["case"]: r for r in json.loads(DATA.read_text())["rows"]}
     assert json.loads((data / "speed-ratio-study-f516266.json").read_text())[
         "commit"].startswith("f516266")
     ride, still = "jitter 3 ms", "standing: jitter 3 ms"
+    for case in (ride, still):
+        assert now[case] == new[case], case
     m = re.search(r"3 ms of jitter read ([\d.]+)× riding and ([\d.]+)× standing pooled \((\d+) "
                   r"and (\d+) seeds of 16 over 1\.5×\), now ([\d.]+)× and ([\d.]+)× \((\d+) and "
                   r"(\d+)\)", page)
@@ -198,3 +203,43 @@ def test_the_superseded_samples_figures_the_page_quotes() -> None:
     for case in old:
         if "jitter 3" not in case:  # no sample is superseded without jitter in lockstep
             assert old[case]["speed_rms_mm_s"] == new[case]["speed_rms_mm_s"], case
+
+
+def test_the_partial_samples_figures_the_page_quotes() -> None:
+    """Before and after a sample with its TX2 was taken (0a3d8a2): the study at 64f8658 against
+    the committed one, as docs/safety.md quotes them."""
+    page = re.sub(r"\s+", " ", (ROOT / "docs" / "safety.md").read_text())
+    before = json.loads((ROOT / "docs" / "data" / "speed-ratio-study-64f8658.json").read_text())
+    assert before["commit"].startswith("64f8658")
+    old = {r["case"]: r for r in before["rows"]}
+    new = {r["case"]: r for r in json.loads(DATA.read_text())["rows"]}
+    m = re.search(r"the predicted cycles fell from (\d+) to (\d+) % at 5 % of frames and from "
+                  r"(\d+) to (\d+) % at 20 %; standing, the pooled ratio went from ([\d.]+)× to "
+                  r"([\d.]+)× at 5 % \(seeds over 1\.5×: (\d+) to (\d+)\) and from ([\d.]+)× to "
+                  r"([\d.]+)× at 20 % \((\d+) to (\d+)\); riding, from ([\d.]+)× to ([\d.]+)× at "
+                  r"5 % \((\d+) to (\d+)\) and from ([\d.]+)× to ([\d.]+)× at 20 % \((\d+) to "
+                  r"(\d+)\)", page)
+    assert m, "docs/safety.md no longer compares the loss rows with the 64f8658 study"
+    f5, f20 = "loss 5 % of frames", "loss 20 % of frames"
+    want: list[float] = [round(old[f5]["predicted_fraction"] * 100),
+                         round(new[f5]["predicted_fraction"] * 100),
+                         round(old[f20]["predicted_fraction"] * 100),
+                         round(new[f20]["predicted_fraction"] * 100)]
+    for case in ("standing: " + f5, "standing: " + f20, f5, f20):
+        want += [round(old[case]["pooled_ratio"], 2), round(new[case]["pooled_ratio"], 2),
+                 old[case]["seeds_over_1_5"], new[case]["seeds_over_1_5"]]
+    assert [float(x) for x in m.groups()] == want
+    # "The rows with whole samples lost, the jitter rows and the no-fault rows are the same to
+    # the last digit."
+    for case in old:
+        if "frames" not in case:
+            assert old[case]["speed_rms_mm_s"] == new[case]["speed_rms_mm_s"], case
+        else:
+            assert old[case]["speed_rms_mm_s"] != new[case]["speed_rms_mm_s"], case
+    # tests/test_partial_samples.py runs seeds 3-6 of the standing 5 % case, with and without.
+    m = re.search(r"seeds 3-6: ([\d.]+) against ([\d.]+) mm/s without partial samples", page)
+    assert m
+    case = "standing: " + f5
+    assert [float(x) for x in m.groups()] == [
+        round(sum(new[case]["speed_rms_mm_s"][:4]) / 4, 2),
+        round(sum(old[case]["speed_rms_mm_s"][:4]) / 4, 2)]
