@@ -49,8 +49,8 @@ def app_stats(app: ControllerApp) -> dict[str, Any]:
         # Samples a newer one replaced before a cycle read them (informational; each still
         # pulls the tilt filter, firmware_py/control/estimator.py).
         "imu_superseded": int(app.imu.superseded_samples),
-        # Samples taken without their TX1 frame at a cycle's deadline (informational: the
-        # pitch channel's values are real; imu_reader.ImuReader.take_partial).
+        # Samples taken at a cycle's deadline with their TX2 frame but without TX1 or TX3
+        # (informational: the x specific force is real; imu_reader.ImuReader.take_partial).
         "imu_partial": int(app.imu.partial_samples),
         "predicted_cycles": int(app.predicted_cycles),
         "implausible": {

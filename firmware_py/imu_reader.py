@@ -369,8 +369,8 @@ class ImuReader:
 
     def _accept(self, slot: int, cnt: int, now_s: float, arrival_s: float,
                 partial: bool) -> None:
-        """A sample assembled in ``slot`` (``partial``: without TX1, take_partial): the
-        plausibility check, its age, then ``Measurements``."""
+        """A sample assembled in ``slot`` (``partial``: taken by take_partial, its missing
+        values filled in): the plausibility check, its age, then ``Measurements``."""
         last = self.last_counter
         rate = self._slot_rate[slot]
         meas_s = self._measurement_time(0 if last < 0 else (cnt - last) & 0xF, arrival_s)
