@@ -1193,12 +1193,10 @@ def test_safety_realtime_speed_ratios_are_the_data_file() -> None:
     printed(spread[1], max(widths))
 
 
-def test_safety_superseded_hold_is_the_data_file() -> None:
-    """The held speed with 3 ms of IMU jitter and the encoders lost: without the superseded
-    samples' pull, with it on every cycle, with it beside both encoders only (safety.md's
-    means and counts over the bound, from every line of the three runs)."""
-    text = page("docs/safety.md")
-    name = grab(text, r"\[data/(disturbance-wander-superseded-[\d-]+\.txt)\]")[0]
+def _wander_sets(text: str, kind: str) -> tuple[list[str], list[dict[str, list[float]]]]:
+    """The sets of the tools/disturbance_wander.py data file that safety.md links as
+    disturbance-wander-KIND-DATE.txt: each set's commit and its held speeds by fault."""
+    name = grab(text, rf"\[data/(disturbance-wander-{kind}-[\d-]+\.txt)\]")[0]
     line = re.compile(r"(.+?), seed \d+: d_v at 3 s [-+\d.]+ m/s\^2, std [\d.]+; "
                       r"held speed ([\d.]+) m/s")
     runs: list[dict[str, list[float]]] = []
@@ -1209,6 +1207,15 @@ def test_safety_superseded_hold_is_the_data_file() -> None:
             commits.append(grab(raw, r"\(commit (\w+) of the working directory\)")[0])
         elif (m := line.match(raw)) is not None:
             runs[-1].setdefault(m.group(1), []).append(float(m.group(2)))
+    return commits, runs
+
+
+def test_safety_superseded_hold_is_the_data_file() -> None:
+    """The held speed with 3 ms of IMU jitter and the encoders lost: without the superseded
+    samples' pull, with it on every cycle, with it beside both encoders only (safety.md's
+    means and counts over the bound, from every line of the three runs)."""
+    text = page("docs/safety.md")
+    commits, runs = _wander_sets(text, "superseded")
     assert commits[:2] == ["f516266", "64f8658"] and len(runs) == 3
     assert all(len(r[k]) == 18 for r in runs for k in r)
     got = grab(text, r"the held speed was ([\d.]+) m/s on average \((\d+) of 18 seeds over the "
@@ -1220,3 +1227,25 @@ def test_safety_superseded_hold_is_the_data_file() -> None:
         assert int(got[2 * i + 1]) == sum(h > 0.10 for h in held)
     for kind in ("20 % of samples lost", "5 % of frames lost"):  # "the loss rows are the same"
         assert runs[0][kind] == runs[1][kind] == runs[2][kind]
+
+
+def test_safety_partial_hold_is_the_data_file() -> None:
+    """The held speed with 5 % of the IMU frames lost and the encoders lost, before partial
+    samples (the superseded file's last set, 76cc8e7) and with them: safety.md's means and
+    counts over the bound; the rows without lost frames unchanged."""
+    text = page("docs/safety.md")
+    old_commits, old_runs = _wander_sets(text, "superseded")
+    _, new_runs = _wander_sets(text, "partial")
+    assert old_commits[-1] == "76cc8e7" and len(new_runs) == 1
+    before, after = old_runs[-1], new_runs[0]
+    got = grab(text, r"the held speed was ([\d.]+) m/s on average with (\d+) of 18 seeds over the "
+                     r"0\.10 m/s hold bound, against ([\d.]+) m/s and (\d+) of 18 at "
+                     r"(\w+) \(the last set", 5)
+    assert got[4] == old_commits[-1]
+    for i, run in enumerate((after, before)):
+        held = run["5 % of frames lost"]
+        assert len(held) == 18
+        printed(got[2 * i], float(np.mean(held)))
+        assert int(got[2 * i + 1]) == sum(h > 0.10 for h in held)
+    for kind in ("3 ms jitter", "20 % of samples lost"):  # "the same to the last digit"
+        assert before[kind] == after[kind]
