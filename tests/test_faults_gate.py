@@ -57,6 +57,9 @@ def test_a_performance_bar_alone_is_reported_not_fatal(tmp_path: Path) -> None:
     out = _gate(*runs)
     assert out.returncode == 0, out.stdout
     assert "failed in run 1, 2 of 2" in out.stdout and "performance bar only" in out.stdout
+    # The summary says so too, not "none failed in all runs" alone.
+    assert ("none of 1 cases failed a safety bar in all 2 runs (1 failed in some; 1 failed in "
+            "all of them on a performance bar alone: loss-imu-20pct-riding)") in out.stdout
 
 
 def test_unreadable_or_unlike_runs_are_exit_2(tmp_path: Path) -> None:

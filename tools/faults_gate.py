@@ -34,12 +34,16 @@ def load(folder: Path) -> dict[str, dict[str, Any]]:
                          "run `etwrv faults --out FOLDER` first") from exc
 
 
-def gate(runs: Sequence[dict[str, dict[str, Any]]]) -> tuple[list[str], list[str]]:
-    """(lines to print, cases that failed in every run)."""
+def gate(runs: Sequence[dict[str, dict[str, Any]]]
+         ) -> tuple[list[str], list[str], list[str]]:
+    """(lines to print, cases that failed a safety bar in every run, cases that failed in
+    every run on a performance bar alone)."""
     names = list(runs[0])
     if any(list(r) != names for r in runs[1:]):
         raise ValueError("the runs did not run the same cases; compare like with like")
-    lines, always = [], []
+    lines: list[str] = []
+    always: list[str] = []
+    performance: list[str] = []
     for name in names:
         failed = [i for i, r in enumerate(runs, 1) if not r[name].get("pass")]
         if not failed:
@@ -53,7 +57,8 @@ def gate(runs: Sequence[dict[str, dict[str, Any]]]) -> tuple[list[str], list[str
             always.append(name)
         elif len(failed) == len(runs):
             lines[-1] += " (a performance bar only: reported, not fatal)"
-    return lines, always
+            performance.append(name)
+    return lines, always, performance
 
 
 def main(argv: Sequence[str]) -> int:
@@ -62,7 +67,7 @@ def main(argv: Sequence[str]) -> int:
         return 2
     try:
         runs = [load(Path(a)) for a in argv]
-        lines, always = gate(runs)
+        lines, always, performance = gate(runs)
     except ValueError as exc:
         print(f"faults_gate: error: {exc}", file=sys.stderr)
         return 2
@@ -73,8 +78,10 @@ def main(argv: Sequence[str]) -> int:
         print(f"faults_gate: FAILED: {len(always)} of {n} cases failed in all {len(runs)} runs: "
               f"{', '.join(always)}")
         return 1
-    print(f"faults_gate: passed: none of {n} cases failed in all {len(runs)} runs "
-          f"({len(lines)} failed in some)")
+    every = (f"; {len(performance)} failed in all of them on a performance bar alone: "
+             f"{', '.join(performance)}" if performance else "")
+    print(f"faults_gate: passed: none of {n} cases failed a safety bar in all {len(runs)} runs "
+          f"({len(lines)} failed in some{every})")
     return 0
 
 
