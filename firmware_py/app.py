@@ -84,7 +84,9 @@ class ControllerApp:
         self.meas, self.rider_cmd = hw.meas, hw.rider_cmd
         self.left, self.right, self.imu, self.rider = hw.left, hw.right, hw.imu, hw.rider
         self.out = TorqueOutput()
-        self.step = make_control_step(config.control, config.controller, config.backend)
+        # The IMU's period is the control period (hw.py reads it so): one sample, one pull.
+        self.step = make_control_step(config.control, config.controller, config.backend,
+                                      self.period_s)
         self.safety = SafetyMonitor(config.safety, self.period_s,
                                     config.control.fall_limit_rad)
         self.torque_limit_nm = config.control.torque_limit_nm  # the owner (AppConfig)

@@ -1193,6 +1193,70 @@ def test_safety_realtime_speed_ratios_are_the_data_file() -> None:
     printed(spread[1], max(widths))
 
 
+def test_safety_per_sample_pull_is_the_data_file() -> None:
+    """safety.md's real-time paragraph on the per-sample pull: the cycle intervals and the
+    speed-bar means, over-bar counts and pair counts, recomputed from every line of
+    tools/cycle_intervals.py's and tools/realtime_speed_ratios.py's output in the data file."""
+    text = page("docs/safety.md")
+    name = grab(text, r"\[data/(realtime-pull-per-sample-[\d-]+\.txt)\]")[0]
+    sets: list[dict[str, list[dict[str, float]]]] = []
+    means: list[dict[str, dict[str, tuple[float, float, float]]]] = []  # (mean, lo, hi)
+    spans: dict[str, list[str]] = {}
+    for raw in (ROOT / "docs/data" / name).read_text(encoding="utf-8").splitlines():
+        if raw.startswith("# set "):
+            sets.append({})
+            means.append({})
+        elif m := re.match(r"(base|exp|timer), \d+ runs: (.*)$", raw):
+            means[-1][m.group(1)] = {
+                c: (float(a), float(lo), float(hi)) for c, a, lo, hi in re.findall(
+                    r"([\w-]+) mean ([\d.]+)x \(([\d.]+)-([\d.]+)\)", m.group(2))}
+        elif m := re.match(r"(base|exp|timer) \S+: code .*?mm/s; (.*)$", raw):
+            sets[-1].setdefault(m.group(1), []).append(
+                {c: float(v) for c, v in re.findall(r"([\w-]+) ([\d.]+)x", m.group(2))})
+        elif m := re.match(r"([\w-]+), (\d+) runs, .*? p1 ([\d.]+), .*? p99 ([\d.]+) ms, "
+                           r"coefficient of variation ([\d.]+)", raw):
+            spans[f"{m.group(1)}/{m.group(2)}"] = [m.group(3), m.group(4), m.group(5)]
+    assert len(sets) == 2
+    first, second = sets
+    (n_runs,) = grab(text, r"Over (\d+) real-time runs at e2619c6")
+    assert int(n_runs) == len(first["base"]) == len(first["exp"]) == 15
+    got = grab(text, r"were ([\d.]+)-([\d.]+) ms after the cycle before \(p1-p99, coefficient "
+                     r"of variation ([\d.]+)\) with 3 ms of jitter, ([\d.]+)-([\d.]+) ms "
+                     r"\(([\d.]+)\) with 20 % of the frames lost, ([\d.]+)-([\d.]+) ms "
+                     r"\(([\d.]+)\) with 1 ms of jitter", 9)
+    assert got == (spans["jitter-imu-3ms-riding/15"] + spans["loss-imu-20pct-riding/15"]
+                   + spans["jitter-imu-1ms-riding/15"])
+    timer_span = grab(text, r"the cycles on a 2 ms grid, ([\d.]+)-([\d.]+) ms apart", 2)
+    assert timer_span == spans["jitter-imu-3ms-riding/6"][:2]
+
+    def over(runs: list[dict[str, float]], case: str) -> int:
+        return sum(r[case] > 1.5 for r in runs)
+
+    j3, l20, l5 = "jitter-imu-3ms-riding", "loss-imu-20pct-riding", "loss-imu-5pct-riding"
+    l1, j1 = "loss-imu-1pct-riding", "jitter-imu-1ms-riding"
+    base, exp = first["base"], first["exp"]
+    v = grab(text, r"the mean ratios went ([\d.]+) → ([\d.]+)× with 3 ms of jitter \(runs over "
+                   r"1.5×: (\d+) → (\d+) of 15\), ([\d.]+) → ([\d.]+)× with 20 % of the frames "
+                   r"lost \((\d+) → (\d+)\), ([\d.]+) → ([\d.]+)× at 5 % \((\d+) → (\d+)\), "
+                   r"([\d.]+) → ([\d.]+)× at 1 %, and ([\d.]+) → ([\d.]+)× with 1 ms of jitter", 16)
+    for i, case in enumerate((j3, l20, l5)):
+        assert (float(v[4 * i]), float(v[4 * i + 1])) == (means[0]["base"][case][0],
+                                                          means[0]["exp"][case][0])
+        assert (int(v[4 * i + 2]), int(v[4 * i + 3])) == (over(base, case), over(exp, case))
+    for i, case in enumerate((l1, j1)):
+        assert (float(v[12 + 2 * i]), float(v[13 + 2 * i])) == (means[0]["base"][case][0],
+                                                                means[0]["exp"][case][0])
+    lower = [sum(e[c] < b[c] for b, e in zip(base, exp, strict=True))
+             for c in (j3, l20, l5, l1, j1)]
+    lo, hi = grab(text, r"the per-sample rule was lower in (\d+)-(\d+) of the 15 pairs", 2)
+    assert (int(lo), int(hi)) == (min(lower), max(lower))
+    t = grab(text, r"read ([\d.]+)× with 3 ms of jitter \(([\d.]+)-([\d.]+)\) against "
+                   r"([\d.]+)× \(([\d.]+)-([\d.]+)\) for the per-sample rule", 6)
+    for j, label in enumerate(("timer", "exp")):
+        assert len(second[label]) == 6
+        assert tuple(float(x) for x in t[3 * j:3 * j + 3]) == means[1][label][j3]
+
+
 def _wander_sets(text: str, kind: str) -> tuple[list[str], list[dict[str, list[float]]]]:
     """The sets of the tools/disturbance_wander.py data file that safety.md links as
     disturbance-wander-KIND-DATE.txt: each set's commit and its held speeds by fault."""

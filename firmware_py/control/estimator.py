@@ -10,10 +10,15 @@ where a is the forward acceleration of the axle and (x_m, h) the IMU mount (forw
 the axle. The accelerometer is corrected by the estimated a (filtered derivative of the wheel
 speed) and ω̇_p (filtered derivative of the gyro), then the tilt is
 θ_acc = atan2(−f_x, f_z) and fused with the integrated gyro in a complementary filter
-(crossover time constant tilt_time_constant_s). The filters and the accelerometer's pull step by
-the cycle's dt up to filter_max_dt_s: after a host stall the cycle's dt is the stall (the gyro
-and yaw integrate it), but its one sample weighs as one sample (a 35 ms stall gave one sample
-17 times the pull and moved the pitch estimate by 0.8°, docs/safety.md, "Controller stall").
+(crossover time constant tilt_time_constant_s). The derivative filters step by the cycle's dt up
+to filter_max_dt_s: after a host stall the cycle's dt is the stall (the gyro and yaw integrate
+it), but its one sample weighs as one sample (a 35 ms stall gave one sample 17 times the pull
+and moved the pitch estimate by 0.8°, docs/safety.md, "Controller stall"). The accelerometer's
+pull is one sample's: with ``sample_period_s`` (the sensor's period; the firmware passes it)
+every real sample pulls by T/(τ + T) however long the cycle that brought it, so that
+θ_acc's error, which cancels over consecutive samples, is summed with equal weights when the
+cycles are not periodic (a sample-triggered cycle under late samples: docs/safety.md, "Speed
+tracking under IMU loss"); without it, by the cycle's dt up to filter_max_dt_s.
 
 Speed: v = R·(ω_L,rel + ω_R,rel)/2 + R·ω_p. Yaw rate: a weighted blend of the gyro and the
 odometry R·(ω_L,rel − ω_R,rel)/D (the pitch rate cancels in the difference; odometry alone
@@ -35,11 +40,23 @@ from firmware_py.signals import Measurements, SupersededSamples
 MAX_SUPERSEDED_PULL = 2
 
 
+def check_sample_period(sample_period_s: float | None) -> float | None:
+    """``sample_period_s`` as given: None, or finite and > 0 (ValueError otherwise)."""
+    if sample_period_s is None:
+        return None
+    if isinstance(sample_period_s, bool) or not (
+            isinstance(sample_period_s, (int, float)) and math.isfinite(sample_period_s)
+            and sample_period_s > 0.0):
+        raise ValueError(f"sample_period_s must be finite and > 0, got {sample_period_s!r}")
+    return float(sample_period_s)
+
+
 class StateEstimator:
     """Complementary tilt filter, wheel/gyro speed, blended yaw; allocation-free update()."""
 
-    def __init__(self, config: ControlConfig) -> None:
+    def __init__(self, config: ControlConfig, sample_period_s: float | None = None) -> None:
         self.cfg = config
+        self.sample_period_s = check_sample_period(sample_period_s)
         self.reset()
 
     def reset(self) -> None:
@@ -94,7 +111,8 @@ class StateEstimator:
         th_acc = math.atan2(-fx, fz)
         self.accel_tilt_rad = th_acc
         # Complementary filter: gyro integration, accelerometer pull with time constant tau.
-        k = fdt / (c.tilt_time_constant_s + fdt) if accel_valid else 0.0
+        pdt = fdt if self.sample_period_s is None else self.sample_period_s
+        k = pdt / (c.tilt_time_constant_s + pdt) if accel_valid else 0.0
         th_pred = th + rate * dt_s
         pull = k * (th_acc - th_pred)
         if accel_valid and superseded is not None and 0 < superseded.n <= MAX_SUPERSEDED_PULL:

@@ -1,7 +1,9 @@
 """The control step: measurements + commands + dt → wheel torques, once per cycle.
 
-``ControlStep(config, controller)`` with controller "fwnn" (the paper's method), "fbfn" (ref [12]:
-Gaussian basis, otherwise identical) or "lqr" (gains from the config). ``update()`` is real-time
+``ControlStep(config, controller, sample_period_s)`` with controller "fwnn" (the paper's method),
+"fbfn" (ref [12]: Gaussian basis, otherwise identical) or "lqr" (gains from the config);
+``sample_period_s``, the IMU's period, makes each real sample pull the tilt filter as one sample
+whatever the cycle's dt (firmware_py.control.estimator). ``update()`` is real-time
 safe: no allocation, no I/O, no clock. Order of one cycle:
 
 1. any non-finite input (or dt ≤ 0) → torque 0, FAULT_NONFINITE_INPUT, no state change;
@@ -40,12 +42,13 @@ from firmware_py.signals import (
 class ControlStep:
     """One controller instance: estimator, both laws, mixer, limits, fault bits."""
 
-    def __init__(self, config: ControlConfig | None = None, controller: str = "fwnn") -> None:
+    def __init__(self, config: ControlConfig | None = None, controller: str = "fwnn",
+                 sample_period_s: float | None = None) -> None:
         if controller not in CONTROLLERS:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
         self.config = config if config is not None else ControlConfig()
         self.controller = controller
-        self.estimator = StateEstimator(self.config)
+        self.estimator = StateEstimator(self.config, sample_period_s)
         self.posture: PostureLaw | LqrPostureLaw
         self.yaw: YawLaw | LqrYawLaw
         if controller == "lqr":

@@ -4,13 +4,14 @@ with table sin/cos/atan2 and saturating integer arithmetic.
 Every state (pitch, pitch rate, speed, yaw, yaw rate, filtered v̇ and ω̇_p) is Q8.24, so the
 yaw angle saturates at ±128 rad (20 turns from release; docs/fixed_point.md). The filter
 coefficients dt/(τ + dt) are computed with one integer division per cycle, so a varying dt is
-handled exactly as in the float estimator.
+handled exactly as in the float estimator; with ``sample_period_s`` the accelerometer's pull of
+one sample, T/(τ + T), is computed once here (the float twin's rule).
 """
 
 from __future__ import annotations
 
 from firmware_py.control.config import ControlConfig
-from firmware_py.control.estimator import MAX_SUPERSEDED_PULL
+from firmware_py.control.estimator import MAX_SUPERSEDED_PULL, check_sample_period
 from firmware_py.fixed.qmath import (
     FRAC24,
     ONE24,
@@ -28,7 +29,7 @@ from firmware_py.fixed.qmath import (
 class FixedStateEstimator:
     """Complementary tilt filter, wheel/gyro speed, blended yaw; all values Q8.24."""
 
-    def __init__(self, config: ControlConfig) -> None:
+    def __init__(self, config: ControlConfig, sample_period_s: float | None = None) -> None:
         c = config
         self.radius = check_fits("wheel_radius_m", c.wheel_radius_m, FRAC24)
         self.half_radius = check_fits("wheel_radius_m", 0.5 * c.wheel_radius_m, FRAC24)
@@ -45,6 +46,12 @@ class FixedStateEstimator:
         self.gyro_weight = check_fits("yaw_gyro_weight", c.yaw_gyro_weight, FRAC24)
         self.gyro_saturation = check_fits("gyro_saturation_rad_s", c.gyro_saturation_rad_s,
                                           FRAC24)
+        period = check_sample_period(sample_period_s)
+        # One sample's pull (None: the cycle's, from its dt; the float twin's rule).
+        self.sample_pull: int | None = None
+        if period is not None:
+            step = check_fits("sample_period_s", period, FRAC24)
+            self.sample_pull = div(step, add(self.tau_tilt, step), FRAC24)
         self.reset()
 
     def reset(self) -> None:
@@ -95,7 +102,10 @@ class FixedStateEstimator:
         fz = sub(accel_z, sub(sub(mul24(a, s), mul24(rate_sq, self.mount_z)),
                               mul24(wdot, self.mount_x)))
         th_acc = atan2_24(-fx, fz)
-        k = div(fdt, add(self.tau_tilt, fdt), FRAC24) if accel_valid else 0
+        pull_k = self.sample_pull
+        if pull_k is None:
+            pull_k = div(fdt, add(self.tau_tilt, fdt), FRAC24)
+        k = pull_k if accel_valid else 0
         th_pred = add(th, mul24(rate, dt))
         pull = mul24(sub(th_acc, th_pred), k)
         if accel_valid and 0 < superseded_n <= MAX_SUPERSEDED_PULL:

@@ -30,13 +30,15 @@ AnyPredictor = SamplePredictor | FixedSamplePredictor  # same interface, either 
 
 
 def make_control_step(
-    config: ControlConfig | None = None, controller: str = "fwnn", backend: str = "float"
+    config: ControlConfig | None = None, controller: str = "fwnn", backend: str = "float",
+    sample_period_s: float | None = None,
 ) -> AnyControlStep:
-    """Build the control step of the named backend."""
+    """Build the control step of the named backend (``sample_period_s``: the IMU's period, the
+    tilt filter's pull of one sample; None: the cycle's dt, firmware_py.control.estimator)."""
     if backend == Backend.FLOAT:
-        return ControlStep(config, controller)
+        return ControlStep(config, controller, sample_period_s)
     if backend == Backend.FIXED:
-        return FixedControlStep(config, controller)
+        return FixedControlStep(config, controller, sample_period_s)
     raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
 
 

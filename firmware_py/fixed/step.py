@@ -62,13 +62,14 @@ class FixedControlStep:
 
     backend = "fixed"
 
-    def __init__(self, config: ControlConfig | None = None, controller: str = "fwnn") -> None:
+    def __init__(self, config: ControlConfig | None = None, controller: str = "fwnn",
+                 sample_period_s: float | None = None) -> None:
         if controller not in CONTROLLERS:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
         self.config = config if config is not None else ControlConfig()
         self.controller = controller
         c = self.config
-        self.estimator = FixedStateEstimator(c)
+        self.estimator = FixedStateEstimator(c, sample_period_s)
         self.posture: FixedPostureLaw | FixedLqrPostureLaw
         self.yaw: FixedYawLaw | FixedLqrYawLaw
         if controller == "lqr":
