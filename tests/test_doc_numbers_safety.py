@@ -1206,18 +1206,18 @@ def test_safety_per_sample_pull_is_the_data_file() -> None:
         if raw.startswith("# set "):
             sets.append({})
             means.append({})
-        elif m := re.match(r"(base|exp|timer), \d+ runs: (.*)$", raw):
+        elif m := re.match(r"(base|exp|timer|slot), \d+ runs: (.*)$", raw):
             means[-1][m.group(1)] = {
                 c: (float(a), float(lo), float(hi)) for c, a, lo, hi in re.findall(
                     r"([\w-]+) mean ([\d.]+)x \(([\d.]+)-([\d.]+)\)", m.group(2))}
-        elif m := re.match(r"(base|exp|timer) \S+: code .*?mm/s; (.*)$", raw):
+        elif m := re.match(r"(base|exp|timer|slot) \S+: code .*?mm/s; (.*)$", raw):
             sets[-1].setdefault(m.group(1), []).append(
                 {c: float(v) for c, v in re.findall(r"([\w-]+) ([\d.]+)x", m.group(2))})
         elif m := re.match(r"([\w-]+), (\d+) runs, .*? p1 ([\d.]+), .*? p99 ([\d.]+) ms, "
                            r"coefficient of variation ([\d.]+)", raw):
             spans[f"{m.group(1)}/{m.group(2)}"] = [m.group(3), m.group(4), m.group(5)]
-    assert len(sets) == 2
-    first, second = sets
+    assert len(sets) == 3
+    first, second, third = sets
     (n_runs,) = grab(text, r"Over (\d+) real-time runs at e2619c6")
     assert int(n_runs) == len(first["base"]) == len(first["exp"]) == 15
     got = grab(text, r"were ([\d.]+)-([\d.]+) ms after the cycle before \(p1-p99, coefficient "
@@ -1255,6 +1255,11 @@ def test_safety_per_sample_pull_is_the_data_file() -> None:
     for j, label in enumerate(("timer", "exp")):
         assert len(second[label]) == 6
         assert tuple(float(x) for x in t[3 * j:3 * j + 3]) == means[1][label][j3]
+    slot = grab(text, r"read ([\d.]+)× against ([\d.]+)× in four pairs, its cycles still "
+                      r"([\d.]+)-([\d.]+) ms apart \(coefficient of variation ([\d.]+)\)", 5)
+    assert len(third["slot"]) == len(third["exp"]) == 4
+    assert (float(slot[0]), float(slot[1])) == (means[2]["slot"][j3][0], means[2]["exp"][j3][0])
+    assert slot[2:] == spans["jitter-imu-3ms-riding/4"]
 
 
 def _wander_sets(text: str, kind: str) -> tuple[list[str], list[dict[str, list[float]]]]:
