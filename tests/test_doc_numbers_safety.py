@@ -1054,7 +1054,7 @@ def test_safety_encoder_loss_timing_table_is_the_data_file() -> None:
     raw = (ROOT / "docs/safety.md").read_text(encoding="utf-8")
     rows = re.findall(r"^\s*\| `(rr-[\w-]+)` \| \w+ \| \w+ \| (\d+) of (\d+) \| ([\d.]+) m/s "
                       r"\| (\d+) \| ([\d.]+) ms \| ([\d.]+)-([\d.]+) ms \|$", raw, flags=re.M)
-    assert len(rows) == len(sets) == 16
+    assert len(rows) == len(sets) == 18
     for key, passed, runs, speed, aged, p50, gap_lo, gap_hi in rows:
         got = sets[key]
         assert (int(passed), int(runs)) == (sum(r[0] for r in got), len(got)), key
@@ -1063,6 +1063,27 @@ def test_safety_encoder_loss_timing_table_is_the_data_file() -> None:
         printed(p50, float(np.median([r[3] for r in got])) / 1000.0)
         printed(gap_lo, min(r[4] for r in got))
         printed(gap_hi, max(r[4] for r in got))
+
+
+def test_safety_encoder_loss_with_the_per_sample_pull_is_the_data_file() -> None:
+    """The two `pull` sets against the sets of the firmware before it: passes, the largest
+    |final speed|, and the chance of twenty passes in a row at one failure in 13."""
+    text = page("docs/safety.md")
+    name = grab(text, r"\[data/(realtime-repeat-gap-encoders-permanent-[\d-]+\.txt)\]")[0]
+    sets = _encoder_loss_sets((ROOT / "docs/data" / name).read_text(encoding="utf-8"))
+    idle, hog = sets["rr-encp-idle-pull"], sets["rr-encp-hog-pull"]
+    got = grab(text, r"idle (\d+) of (\d+) \(at most ([\d.]+) m/s\), beside the hog (\d+) of "
+                     r"(\d+) \(at most ([\d.]+) m/s\)\. Twenty runs", 6)
+    for k, runs in enumerate((idle, hog)):
+        assert (int(got[3 * k]), int(got[3 * k + 1])) == (sum(r[0] for r in runs), len(runs))
+        printed(got[3 * k + 2], max(abs(r[1]) for r in runs))
+    assert len(idle) + len(hog) == 20
+    assert round((12 / 13) ** 20, 1) == 0.2  # "about one time in five"
+    before = [r for k in ("rr-encp-idle-learn", "rr-encp-hog-learn", "rr-encp-idle-again",
+                          "rr-encp-hog-again", "rr-encp-idle-sup") for r in sets[k]]
+    failed, total = grab(text, r"bound failed in (\d+) of the (\d+) runs of the firmware before", 2)
+    assert (int(failed), int(total)) == (sum(not r[0] for r in before), len(before))
+    assert all(r[0] for r in idle + hog)  # "in none of the 20 since"
 
 
 def test_safety_encoder_loss_drift_is_the_data_file() -> None:
